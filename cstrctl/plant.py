@@ -187,11 +187,11 @@ class CSTR:
         h = np.maximum(x[..., 0], p.h_min)
         cb = x[..., 1]
         inflow = (p.Cb1 - cb) * w1 + (p.Cb2 - cb) * p.w2
-        A = np.zeros(x.shape[:-1] + (2, 2))
+        A = np.zeros((*x.shape[:-1], 2, 2))
         A[..., 0, 0] = np.where(active, -0.5 * OUTFLOW_COEFF / np.sqrt(h), 0.0)
         A[..., 1, 0] = np.where(active, -inflow / h**2, 0.0)
         A[..., 1, 1] = -(w1 + p.w2) / h - p.k1 * (1 - p.k2 * cb) / (1 + p.k2 * cb) ** 3
-        B = np.zeros(x.shape[:-1] + (2, 1))
+        B = np.zeros((*x.shape[:-1], 2, 1))
         B[..., 0, 0] = 1.0
         B[..., 1, 0] = (p.Cb1 - cb) / h
         return A, B
