@@ -1,0 +1,240 @@
+"""Ideal nonlinear MPC: the cost of the NNMPC with the true plant equations as the model.
+
+It reads the full plant state, so it is not deployable from the Cb measurement alone; it is
+the best any model-based controller with these horizons can do, and the yardstick for the
+others.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cstrctl._validate import as_float_array, check_finite_positive, check_int
+from cstrctl.controllers._cost import METHODS, MPCConfig, PredictiveController
+from cstrctl.plant import CSTR, OUTFLOW_COEFF
+
+__all__ = ["IdealNMPC", "NMPCConfig", "rk4_horizon"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class NMPCConfig(MPCConfig):
+    """Settings of :class:`IdealNMPC` (the fields of :class:`MPCConfig` plus these).
+
+    Parameters
+    ----------
+    method : str, default='L-BFGS-B'
+        One of ``'L-BFGS-B'``, ``'SLSQP'``, ``'trf'``, ``'gauss-newton'``, ``'matlab'``
+        (see :class:`~cstrctl.controllers.NNMPC`).
+    substeps : int, default=4
+        Classical Runge-Kutta steps per sample in the prediction model.
+    max_iter : int, default=100
+        Iteration limit of the solver.
+    tol : float, default=1e-7
+        Tolerance on the moves (and its square on the cost).
+    """
+
+    method: str = "L-BFGS-B"
+    substeps: int = 4
+    max_iter: int = 100
+    tol: float = 1e-7
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.method not in METHODS:
+            raise ValueError(f"`method` must be one of {METHODS}; got {self.method!r}.")
+        check_int("substeps", self.substeps, minimum=1)
+        check_int("max_iter", self.max_iter, minimum=1)
+        check_finite_positive("tol", self.tol)
+
+
+def rk4_horizon(plant, x0, u, dt, substeps):
+    """Predict ``Cb`` over a horizon with RK4 and its exact derivative.
+
+    The derivative is that of the discrete RK4 map itself (the variational equations
+    integrated with the same stages), so gradients are exact for the discretised model.
+
+    Parameters
+    ----------
+    plant : CSTR
+        The plant whose equations are integrated.
+    x0 : ndarray, shape (2,)
+        State ``[h, Cb]`` now.
+    u : ndarray, shape (N,)
+        Inputs ``u(k), ..., u(k+N-1)``, each held one sample.
+    dt : float
+        Sample time (s).
+    substeps : int
+        RK4 steps per sample.
+
+    Returns
+    -------
+    y : ndarray, shape (N,)
+        ``Cb(k+1), ..., Cb(k+N)``.
+    dy_du : ndarray, shape (N, N)
+        ``d y[i] / d u[j]``, lower triangular.
+    """
+    p = plant.params
+    Cb1, Cb2, k1, k2, w2, h_min = p.Cb1, p.Cb2, p.k1, p.k2, p.w2, p.h_min
+    half_c = 0.5 * OUTFLOW_COEFF
+    sq = math.sqrt
+
+    def f(h, c, w):
+        # rhs and its Jacobian (A, B) at one point, scalar arithmetic
+        active = h > h_min
+        hh = h if active else h_min
+        rh = sq(hh)
+        den = 1.0 + k2 * c
+        inflow = (Cb1 - c) * w + (Cb2 - c) * w2
+        dh = w + w2 - OUTFLOW_COEFF * rh
+        dc = inflow / hh - k1 * c / (den * den)
+        a00 = -half_c / rh if active else 0.0
+        a10 = -inflow / (hh * hh) if active else 0.0
+        a11 = -(w + w2) / hh - k1 * (1.0 - k2 * c) / (den * den * den)
+        b1 = (Cb1 - c) / hh
+        return dh, dc, a00, a10, a11, b1
+
+    n = u.size
+    hstep = dt / substeps
+    h, c = float(x0[0]), float(x0[1])
+    y = np.empty(n)
+    # per-sample discrete Jacobians: x+ = F(x, u), A_m = dF/dx, B_m = dF/du
+    As = []
+    Bs = []
+    for m in range(n):
+        w = float(u[m])
+        # tangent T = [dx/dx0 | dx/du] as 2 x 3, entries t[row][col]
+        p00, p01, p10, p11, g0, g1 = 1.0, 0.0, 0.0, 1.0, 0.0, 0.0
+        for _ in range(substeps):
+            # stage 1
+            f1h, f1c, a00, a10, a11, b1 = f(h, c, w)
+            d1 = (a00 * p00, a00 * p01, a00 * g0 + 1.0,
+                  a10 * p00 + a11 * p10, a10 * p01 + a11 * p11, a10 * g0 + a11 * g1 + b1)
+            # stage 2
+            s = 0.5 * hstep
+            x2h, x2c = h + s * f1h, c + s * f1c
+            q = (p00 + s * d1[0], p01 + s * d1[1], g0 + s * d1[2],
+                 p10 + s * d1[3], p11 + s * d1[4], g1 + s * d1[5])
+            f2h, f2c, a00, a10, a11, b1 = f(x2h, x2c, w)
+            d2 = (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
+                  a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
+                  a10 * q[2] + a11 * q[5] + b1)
+            # stage 3
+            x3h, x3c = h + s * f2h, c + s * f2c
+            q = (p00 + s * d2[0], p01 + s * d2[1], g0 + s * d2[2],
+                 p10 + s * d2[3], p11 + s * d2[4], g1 + s * d2[5])
+            f3h, f3c, a00, a10, a11, b1 = f(x3h, x3c, w)
+            d3 = (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
+                  a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
+                  a10 * q[2] + a11 * q[5] + b1)
+            # stage 4
+            x4h, x4c = h + hstep * f3h, c + hstep * f3c
+            q = (p00 + hstep * d3[0], p01 + hstep * d3[1], g0 + hstep * d3[2],
+                 p10 + hstep * d3[3], p11 + hstep * d3[4], g1 + hstep * d3[5])
+            f4h, f4c, a00, a10, a11, b1 = f(x4h, x4c, w)
+            d4 = (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
+                  a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
+                  a10 * q[2] + a11 * q[5] + b1)
+            w6 = hstep / 6.0
+            h = h + w6 * (f1h + 2.0 * f2h + 2.0 * f3h + f4h)
+            c = c + w6 * (f1c + 2.0 * f2c + 2.0 * f3c + f4c)
+            p00 += w6 * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0])
+            p01 += w6 * (d1[1] + 2.0 * d2[1] + 2.0 * d3[1] + d4[1])
+            g0 += w6 * (d1[2] + 2.0 * d2[2] + 2.0 * d3[2] + d4[2])
+            p10 += w6 * (d1[3] + 2.0 * d2[3] + 2.0 * d3[3] + d4[3])
+            p11 += w6 * (d1[4] + 2.0 * d2[4] + 2.0 * d3[4] + d4[4])
+            g1 += w6 * (d1[5] + 2.0 * d2[5] + 2.0 * d3[5] + d4[5])
+        y[m] = c
+        As.append((p00, p01, p10, p11))
+        Bs.append((g0, g1))
+    dy = np.zeros((n, n))
+    for j in range(n):
+        s0, s1 = Bs[j]
+        dy[j, j] = s1
+        for m in range(j + 1, n):
+            a = As[m]
+            s0, s1 = a[0] * s0 + a[1] * s1, a[2] * s0 + a[3] * s1
+            dy[m, j] = s1
+    return y, dy
+
+
+class IdealNMPC(PredictiveController):
+    """Nonlinear MPC with the true plant as its prediction model (full-state feedback).
+
+    Minimises the cost of DESIGN.md section 2.4 (see :class:`MPCConfig`) with predictions
+    from RK4 integration of the plant equations (``substeps`` steps per sample) and their
+    exact derivative, warm-started from the shifted last plan.
+
+    Parameters
+    ----------
+    plant : CSTR, optional
+        The plant (its parameters are the prediction model); the default CSTR if omitted.
+    config : NMPCConfig, optional
+        Horizons, weights, bounds and solver settings; defaults if omitted.
+
+    Examples
+    --------
+    >>> from cstrctl import CSTR
+    >>> ctrl = IdealNMPC(CSTR())
+    >>> ctrl.reset(y0=21.4764, u0=1.0, x0=[30.25, 21.4764])
+    >>> u = ctrl.step(21.4764, 20.0, x=[30.25, 21.4764])
+    >>> u < 1.0
+    True
+    """
+
+    uses_state = True
+    name = "ideal NMPC"
+
+    def __init__(self, plant=None, config=None):
+        plant = CSTR() if plant is None else plant
+        if not isinstance(plant, CSTR):
+            raise TypeError(f"`plant` must be a CSTR; got {type(plant).__name__}.")
+        config = NMPCConfig() if config is None else config
+        if not isinstance(config, NMPCConfig):
+            raise TypeError(f"`config` must be an NMPCConfig; got {type(config).__name__}.")
+        super().__init__(config, config.method, max_iter=config.max_iter, tol=config.tol)
+        self.plant = plant
+        self._x = None
+
+    def __repr__(self):
+        return f"IdealNMPC(config={self.config!r})"
+
+    def _reset(self, y0, u0, x0):
+        self._x = as_float_array("x0", x0, shape=(2,))
+        self._plan = None
+        self._preview = None
+
+    def _predict(self, u_full):
+        return rk4_horizon(self.plant, self._x, u_full, self.config.dt, self.config.substeps)
+
+    def plan(self, x, u_prev, r):
+        """Solve the receding-horizon problem from the state `x` (no side effects on the plan).
+
+        Parameters
+        ----------
+        x : array_like, shape (2,)
+            Plant state ``[h, Cb]``.
+        u_prev : float
+            The last applied input ``u(k-1)``.
+        r : float or array_like, shape (N2,)
+            Setpoint (held) or its preview ``r(k+1), ..., r(k+N2)``.
+
+        Returns
+        -------
+        MPCSolution
+        """
+        self._x = as_float_array("x", x, shape=(2,))
+        saved = self._plan
+        self._plan = None
+        try:
+            return self._solve(r, float(u_prev))
+        finally:
+            self._plan = saved
+
+    def _compute(self, y_measured, r, x):
+        self._x = x
+        solution = self._solve(self._take_reference(r), self.u_last)
+        self._plan = solution.u if solution.success else self._plan
+        return float(solution.u[0]), self._info(solution)
