@@ -32,8 +32,12 @@ def _hold_lengths(n_samples, dt, hold_min, hold_max, rng):
         raise ValueError(f"`hold_min` must not exceed `hold_max`; got hold_min={hold_min}, "
                          f"hold_max={hold_max}.")
     # at least one sample per hold; draw enough holds in one go to cover the record
-    n_holds = int(np.ceil(n_samples * dt / hold_min)) + 1
+    # (a hold shorter than dt still lasts one sample, so never draw more than n_samples + 1)
+    n_holds = int(np.ceil(n_samples * dt / max(hold_min, dt))) + 1
     lengths = np.maximum(np.rint(rng.uniform(hold_min, hold_max, n_holds) / dt), 1)
+    while lengths.sum() < n_samples:  # holds rounded down to whole samples fell short
+        more = np.rint(rng.uniform(hold_min, hold_max, n_holds) / dt)
+        lengths = np.concatenate([lengths, np.maximum(more, 1)])
     return lengths.astype(int)
 
 
