@@ -86,6 +86,14 @@ class CSTRParams:
         return dataclasses.replace(self, **changes)
 
 
+def _batched_input(u, x):
+    """`u` as one input per state of `x`: a scalar is broadcast, (n,) or (n, 1) reshaped."""
+    w1 = np.asarray(u, dtype=float)
+    if w1.size == 1:
+        return np.broadcast_to(w1.reshape(()), x.shape[:-1])
+    return w1.reshape(x.shape[:-1])
+
+
 @dataclass(frozen=True)
 class SteadyState:
     """One steady state of the CSTR: level ``h``, concentration ``Cb`` at input ``w1``."""
@@ -150,7 +158,7 @@ class CSTR:
             ``[dh/dt, dCb/dt]``.
         """
         x = np.asarray(x, dtype=float)
-        w1 = np.asarray(u, dtype=float).reshape(x.shape[:-1])
+        w1 = _batched_input(u, x)
         p = self.params
         h = np.maximum(x[..., 0], p.h_min)
         cb = x[..., 1]
@@ -181,7 +189,7 @@ class CSTR:
         those of the clamped equations, that is zero.
         """
         x = np.asarray(x, dtype=float)
-        w1 = np.asarray(u, dtype=float).reshape(x.shape[:-1])
+        w1 = _batched_input(u, x)
         p = self.params
         active = x[..., 0] > p.h_min
         h = np.maximum(x[..., 0], p.h_min)
@@ -374,6 +382,8 @@ class CSTR:
             raise ValueError(f"`x0` must have a positive level h; got h={x0[0]}.")
         x = np.empty((u.size + 1, 2))
         x[0] = x0
+        if u.size == 0:
+            return x
         change = np.flatnonzero(np.diff(u)) + 1
         starts = np.concatenate([[0], change])
         stops = np.concatenate([change, [u.size]])
@@ -384,7 +394,7 @@ class CSTR:
 
     def step(self, x, u, dt, *, rtol=1e-10, atol=1e-12):
         """The state one sample `dt` after `x` with the input `u` held constant."""
-        return self._integrate(np.asarray(x, dtype=float), float(u), dt, 1, rtol, atol)[0]
+        return self.simulate(x, [u], dt, rtol=rtol, atol=atol)[1]
 
     def _integrate(self, x0, w1, dt, n_steps, rtol, atol):
         def fun(t, x):
