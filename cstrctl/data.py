@@ -195,7 +195,8 @@ class IODataset:
             header = json.loads(str(contents["header"]))
         except FileNotFoundError:
             raise
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile, EOFError) as exc:
+            # TypeError: a plain .npy file loads as an array, not an archive
             raise ValueError(f"{path!r} is not a readable cstrctl dataset file: {exc}"
                              ) from exc
         if not isinstance(header, dict) or header.get("format") != _FORMAT:
@@ -211,6 +212,8 @@ class IODataset:
                        metadata=header["metadata"])
         except KeyError as exc:
             raise ValueError(f"{path!r} lacks the field {exc} of a cstrctl dataset.") from exc
+        except TypeError as exc:
+            raise ValueError(f"{path!r} is not a valid cstrctl dataset: {exc}") from exc
 
     def plot(self, ax=None):
         """The input-output record (the paper's figure 2): ``w1`` and ``Cb`` against time.
