@@ -58,7 +58,7 @@ def main(argv=None):
         return 2
     try:
         return args.func(args)
-    except (ValueError, TypeError, FileNotFoundError) as exc:
+    except (ValueError, TypeError, OSError) as exc:
         print(f"cstrctl {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
