@@ -186,7 +186,11 @@ def piecewise_constant(values, hold, dt):
     """
     values = as_float_array("values", values, shape=(None,))
     dt = check_finite_positive("dt", dt)
-    hold = np.broadcast_to(np.asarray(hold, dtype=float), values.shape)
+    hold = np.asarray(hold, dtype=float)
+    if hold.shape not in ((), values.shape):
+        raise ValueError(f"`hold` must be a number or have the shape of `values` "
+                         f"{values.shape}; got {hold.shape}.")
+    hold = np.broadcast_to(hold, values.shape)
     if values.size == 0:
         raise ValueError("`values` must hold at least one level; got an empty array.")
     if not np.all(np.isfinite(hold) & (hold > 0)):
