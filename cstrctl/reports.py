@@ -1,0 +1,296 @@
+"""Figures, tables and the multi-page PDF report of a run.
+
+The report knows only result objects: anything with a ``plot()`` method returning a
+matplotlib figure becomes a page, tables are lists of rows. Pages are assembled in order
+by :class:`Report` and written with matplotlib's ``PdfPages``; each figure can also be
+saved as a PNG file.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+__all__ = ["Report", "table_figure", "text_figure", "write_png"]
+
+#: Page size of text and table pages (inches, A4 landscape).
+PAGE_SIZE = (11.69, 8.27)
+
+
+def _fmt(value):
+    """Format one table cell: numbers to 4 significant digits."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "-"
+        if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):
+            return f"{value:.3e}"
+        return f"{value:.4g}"
+    return str(value)
+
+
+def text_figure(title, lines, *, fontsize=9):
+    """A page of monospaced text (title page, configuration listing).
+
+    Parameters
+    ----------
+    title : str
+        Page title.
+    lines : list of str
+        Text lines; long listings are split over two columns.
+    fontsize : float, default=9
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=PAGE_SIZE)
+    fig.text(0.05, 0.95, title, fontsize=16, weight="bold", va="top")
+    per_column = 58
+    columns = [lines[i:i + per_column] for i in range(0, max(len(lines), 1), per_column)]
+    width = 0.9 / max(len(columns), 1)
+    for i, column in enumerate(columns[:2]):
+        fig.text(0.05 + i * width, 0.89, "\n".join(column), family="monospace",
+                 fontsize=fontsize, va="top")
+    return fig
+
+
+def table_figure(title, header, rows, *, notes=None, col_widths=None):
+    """A page with one table.
+
+    Parameters
+    ----------
+    title : str
+    header : list of str
+        Column names.
+    rows : list of list
+        Cells; floats are shown with 4 significant digits.
+    notes : str, optional
+        A paragraph below the table (definitions, units).
+    col_widths : list of float, optional
+        Relative column widths.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=PAGE_SIZE)
+    fig.text(0.05, 0.95, title, fontsize=15, weight="bold", va="top")
+    ax = fig.add_axes((0.04, 0.12, 0.92, 0.76))
+    ax.axis("off")
+    cells = [[_fmt(v) for v in row] for row in rows] or [["-"] * len(header)]
+    height = min(0.06, 0.95 / (len(cells) + 1))
+    table = ax.table(cellText=cells, colLabels=list(header), loc="upper center",
+                     cellLoc="center", colWidths=col_widths)
+    table.auto_set_font_size(False)
+    table.set_fontsize(8 if len(header) > 8 else 9)
+    for (row, _), cell in table.get_celld().items():
+        cell.set_height(height)
+        if row == 0:
+            cell.set_text_props(weight="bold")
+            cell.set_facecolor("0.9")
+    if notes:
+        fig.text(0.05, 0.06, notes, fontsize=8, va="bottom", wrap=True)
+    return fig
+
+
+def write_png(fig, path, *, dpi=110):
+    """Save `fig` as a PNG file at `path`."""
+    fig.savefig(os.fspath(path), dpi=dpi, format="png")
+
+
+class Report:
+    """An ordered collection of named pages, written to one PDF and to PNG files.
+
+    Parameters
+    ----------
+    title : str
+        Written into the PDF's metadata.
+
+    Examples
+    --------
+    >>> report = Report("example")
+    >>> _ = report.add("notes", text_figure("Notes", ["one line"]))
+    >>> report.n_pages
+    1
+    """
+
+    def __init__(self, title):
+        self.title = str(title)
+        self._pages = []  # (name, figure, png)
+
+    @property
+    def n_pages(self):
+        """Number of pages added so far (one per figure)."""
+        return len(self._pages)
+
+    @property
+    def names(self):
+        """Names of the pages, in order."""
+        return [name for name, _, _ in self._pages]
+
+    def add(self, name, fig, *, png=True):
+        """Append a figure as a page; with `png` it is also saved as ``name.png``.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            `fig`, for chaining.
+        """
+        if any(name == other for other, _, _ in self._pages):
+            raise ValueError(f"a page named {name!r} exists already.")
+        self._pages.append((str(name), fig, bool(png)))
+        return fig
+
+    def write(self, folder, *, pdf_name="report.pdf", metadata=None):
+        """Write ``pdf_name`` and the PNG files into `folder` and close the figures.
+
+        Parameters
+        ----------
+        folder : str or os.PathLike
+            Existing folder (the workflow passes a temporary one and moves the files).
+        pdf_name : str, default='report.pdf'
+        metadata : dict, optional
+            PDF metadata (``Subject``, ``Keywords``, ...).
+
+        Returns
+        -------
+        dict
+            ``{"pdf": path, "pngs": [paths], "n_pages": int}``.
+        """
+        import matplotlib.pyplot as plt
+        from matplotlib.backends.backend_pdf import PdfPages
+
+        folder = os.fspath(folder)
+        pdf_path = os.path.join(folder, pdf_name)
+        pngs = []
+        info = {"Title": self.title, "Creator": "cstrctl", **(metadata or {})}
+        try:
+            with PdfPages(pdf_path, metadata=info) as pdf:
+                for name, fig, png in self._pages:
+                    pdf.savefig(fig)
+                    if png:
+                        path = os.path.join(folder, f"{name}.png")
+                        write_png(fig, path)
+                        pngs.append(path)
+                n_pages = pdf.get_pagecount()
+        finally:
+            for _, fig, _ in self._pages:
+                plt.close(fig)
+        return {"pdf": pdf_path, "pngs": pngs, "n_pages": n_pages}
+
+
+# ------------------------------------------------------------------ the run report
+def _title_lines(result):
+    meta = result.metadata
+    seeds = result.config.seeds
+    lines = ["Neural NARX identification and model predictive control of a CSTR",
+             "(Shrivastava; MATLAB NN predictive-control CSTR example)", ""]
+    lines += [f"run mode        : {'quick' if meta.get('quick') else 'full'}",
+              f"git commit      : {meta.get('git_commit') or 'not available'}",
+              f"platform        : {meta.get('platform', '')}", "",
+              "seeds           : " + ", ".join(f"{k} = {v}" for k, v in
+                                               vars(seeds).items()), "",
+              "package versions:"]
+    lines += [f"  {name:<14}{ver}" for name, ver in meta.get("versions", {}).items()]
+    timings = meta.get("timings_s", {})
+    if timings:
+        lines += ["", "stage timings (s):"]
+        lines += [f"  {name:<14}{sec:.1f}" for name, sec in timings.items()]
+    return lines
+
+
+def _config_lines(config):
+    lines = []
+    for section, values in config.to_dict().items():
+        lines.append(f"[{section}]")
+        lines += [f"  {key} = {value}" for key, value in values.items()]
+    return lines
+
+
+def _closed_loop_pages(report, scenario, runs):
+    """Figures 7-8 (NNMPC with and without controller) and all controllers overlaid."""
+    import matplotlib.pyplot as plt
+
+    for key, names, title in (
+            ("fig7-8", ("open-loop", "nnmpc"),
+             "with (NNMPC) and without controller (figures 7-8)"),
+            ("controllers", tuple(runs), "every controller")):
+        present = [n for n in names if n in runs]
+        if not present:
+            continue
+        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8.27, 9.5),
+                                 layout="constrained", height_ratios=[3, 2, 1.3])
+        for i, name in enumerate(present):
+            runs[name].plot(axes=axes, label=_legend_label(name, runs[name]),
+                            reference=i == 0)
+        axes[0].set_title("")
+        axes[0].set_ylabel("output $C_b$ (mol/l)")
+        axes[1].set_ylabel("input $w_1$ (l/s)")
+        axes[2].set_ylabel("level $h$")
+        axes[2].set_xlabel("time (s)")
+        axes[0].legend(fontsize=7, loc="best")
+        axes[1].legend(fontsize=7, loc="best")
+        fig.suptitle(f"Scenario {scenario}: {title}")
+        report.add(f"closed-loop-{scenario}-{key}", fig)
+
+
+def _legend_label(name, res):
+    label = str(res.controller)
+    return label if name in label.lower() else f"{name}: {label}"
+
+
+def _metrics_table(result):
+    header = ["scenario", "controller", "IAE", "ISE", "TV(u)", "overshoot %",
+              "settling s", "|offset|", "u min", "u max", "failed", "solve ms med",
+              "solve ms p95"]
+    rows = []
+    for scenario, runs in result.closed_loop.items():
+        for name, res in runs.items():
+            m = res.metrics()
+            rows.append([scenario, name, m.iae, m.ise, m.tv_u, m.max_overshoot,
+                         m.max_settling_time, m.max_abs_offset, m.u_min, m.u_max,
+                         m.n_failed, m.solve_ms_median, m.solve_ms_p95])
+    return header, rows
+
+
+def run_report(result):
+    """Assemble the pages of a run's report from its result objects.
+
+    Parameters
+    ----------
+    result : cstrctl.workflow.RunResult
+
+    Returns
+    -------
+    Report
+    """
+    report = Report("cstrctl run report")
+    report.add("title", text_figure("cstrctl run report", _title_lines(result)), png=False)
+    report.add("configuration", text_figure("Configuration", _config_lines(result.config)),
+               png=False)
+    if result.steady_state_map is not None:
+        report.add("steady-state-map", result.steady_state_map.plot())
+    if result.data is not None:
+        fig = result.data.plot()
+        fig.axes[0].set_title(f"Identification data (figure 2): {result.data.n_samples} "
+                              f"samples, dt = {result.data.dt} s")
+        report.add("data", fig)
+    for scenario, runs in result.closed_loop.items():
+        _closed_loop_pages(report, scenario, runs)
+    if result.closed_loop:
+        header, rows = _metrics_table(result)
+        report.add("closed-loop-metrics", table_figure(
+            "Closed-loop metrics", header, rows,
+            notes="IAE and ISE over the whole run (Ts sum of |r - Cb| and (r - Cb)^2), "
+                  "TV(u) = sum |u(k) - u(k-1)| from u(-1); overshoot and settling are the "
+                  "worst over the setpoint segments; solve times per controller step."),
+            png=False)
+    return report

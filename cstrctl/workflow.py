@@ -1,0 +1,937 @@
+"""The whole workflow behind ``cstrctl run``: configuration, stages and their outputs.
+
+A run generates identification data on the simulated CSTR, fits the NARX model (the
+paper's 4-7-1 structure and the best structure of a sweep), validates both (one-step,
+k-step and free-run errors, Billings and Voon correlation tests), runs every controller
+(NNMPC, linearised MPC, PI, ideal NMPC and the open loop) on every scenario, and writes
+``report.pdf``, ``summary.json`` and the figures as PNG files into one folder.
+
+The configuration is one frozen :class:`RunConfig` of frozen sections, loadable from
+TOML; every value is checked before any work starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import os
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+
+from cstrctl.plant import CSTRParams
+
+__all__ = [
+    "CONTROLLERS",
+    "ConfigError",
+    "ControllerSection",
+    "DataSection",
+    "NetworkSection",
+    "RunConfig",
+    "ScenarioSection",
+    "SeedSection",
+    "TrainingSection",
+    "ValidationSection",
+    "load_config",
+]
+
+#: Controller names, in the order of the report and of ``summary.json``.
+CONTROLLERS = ("nnmpc", "lmpc", "pi", "nmpc", "open-loop")
+
+#: Scenario names known to the workflow (defined in :mod:`cstrctl.simulation`).
+SCENARIOS = ("matlab-demo", "steps", "disturbance", "near-peak")
+
+
+class ConfigError(ValueError):
+    """A configuration value or key is wrong; the message names the key."""
+
+
+# ----------------------------------------------------------------------------- checks
+def _fail(key, expected, got):
+    raise ConfigError(f"`{key}` must be {expected}; got {got!r}.")
+
+
+def _int(key, value, minimum=None):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        _fail(key, "an integer", value)
+    if minimum is not None and value < minimum:
+        _fail(key, f"an integer >= {minimum}", value)
+
+
+def _real(key, value, *, low=None, high=None, low_open=False, high_open=False):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+            or not math.isfinite(value):
+        _fail(key, "a finite number", value)
+    if low is not None and (value < low or (low_open and value == low)):
+        _fail(key, f"a number {'>' if low_open else '>='} {low}", value)
+    if high is not None and (value > high or (high_open and value == high)):
+        _fail(key, f"a number {'<' if high_open else '<='} {high}", value)
+
+
+def _choice(key, value, choices):
+    if value not in choices:
+        _fail(key, f"one of {tuple(choices)}", value)
+
+
+def _int_tuple(key, value, minimum=1):
+    if not isinstance(value, tuple) or not value:
+        _fail(key, "a non-empty list of integers", value)
+    for item in value:
+        _int(key, item, minimum)
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True, kw_only=True)
+class DataSection:
+    """Identification experiment and the test record.
+
+    Parameters
+    ----------
+    n_samples : int, default=8000
+        Training record length (MATLAB's default); its last `validation_fraction` is the
+        validation block.
+    test_n_samples : int, default=2000
+        Length of the separate test record (another seed, see :class:`SeedSection`).
+    dt : float, default=0.2
+        Sample time (s).
+    excitation : {'random_steps', 'aprbs', 'prbs'}, default='random_steps'
+        Input signal of the experiment.
+    hold_min, hold_max : float, default=5.0, 20.0
+        Hold durations of the random steps (s).
+    noise_std : float, default=0.0
+        Measurement noise on ``Cb`` (mol/l).
+    validation_fraction : float, default=0.25
+        Share of the training record kept, as the last block, for validation.
+    """
+
+    n_samples: int = 8000
+    test_n_samples: int = 2000
+    dt: float = 0.2
+    excitation: str = "random_steps"
+    hold_min: float = 5.0
+    hold_max: float = 20.0
+    noise_std: float = 0.0
+    validation_fraction: float = 0.25
+
+    def __post_init__(self):
+        _int("data.n_samples", self.n_samples, 200)
+        _int("data.test_n_samples", self.test_n_samples, 100)
+        _real("data.dt", self.dt, low=0, low_open=True)
+        _choice("data.excitation", self.excitation, ("random_steps", "aprbs", "prbs"))
+        _real("data.hold_min", self.hold_min, low=0, low_open=True)
+        _real("data.hold_max", self.hold_max, low=self.hold_min)
+        _real("data.noise_std", self.noise_std, low=0)
+        _real("data.validation_fraction", self.validation_fraction, low=0, high=1,
+              low_open=True, high_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkSection:
+    """The NARX structure: the paper's, and the candidates of the structure search.
+
+    Parameters
+    ----------
+    n_hidden : int, default=7
+        Hidden tanh units of the paper's network (4-7-1).
+    n_output_lags, n_input_lags : int, default=2
+        Lags ``na`` and ``nb`` of the paper's network.
+    input_delay : int, default=0
+        Input delay ``nk``.
+    activation : {'tanh', 'logistic'}, default='tanh'
+        Hidden activation.
+    sweep_hidden : list of int, default=[3, 5, 7, 10]
+        Hidden sizes tried by the search for the best structure.
+    sweep_output_lags, sweep_input_lags : list of int, default=[2]
+        Lags tried by the search.
+    """
+
+    n_hidden: int = 7
+    n_output_lags: int = 2
+    n_input_lags: int = 2
+    input_delay: int = 0
+    activation: str = "tanh"
+    sweep_hidden: tuple = (3, 5, 7, 10)
+    sweep_output_lags: tuple = (2,)
+    sweep_input_lags: tuple = (2,)
+
+    def __post_init__(self):
+        _int("network.n_hidden", self.n_hidden, 1)
+        _int("network.n_output_lags", self.n_output_lags, 1)
+        _int("network.n_input_lags", self.n_input_lags, 1)
+        _int("network.input_delay", self.input_delay, 0)
+        _choice("network.activation", self.activation, ("tanh", "logistic"))
+        _int_tuple("network.sweep_hidden", self.sweep_hidden)
+        _int_tuple("network.sweep_output_lags", self.sweep_output_lags)
+        _int_tuple("network.sweep_input_lags", self.sweep_input_lags)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainingSection:
+    """How the networks are trained.
+
+    Parameters
+    ----------
+    sklearn_max_iter : int, default=300
+        Iterations of scikit-learn's ``MLPRegressor`` (the initial fit).
+    lm_max_iter : int, default=100
+        Levenberg-Marquardt iterations refining the weights.
+    multi_step_horizon : int, default=0
+        Horizon of the multi-step (simulation-error) loss used for the best structure;
+        0 trains one-step-ahead only.
+    alpha : float, default=1e-6
+        Weight decay.
+    """
+
+    sklearn_max_iter: int = 300
+    lm_max_iter: int = 100
+    multi_step_horizon: int = 0
+    alpha: float = 1e-6
+
+    def __post_init__(self):
+        _int("training.sklearn_max_iter", self.sklearn_max_iter, 1)
+        _int("training.lm_max_iter", self.lm_max_iter, 0)
+        _int("training.multi_step_horizon", self.multi_step_horizon, 0)
+        _real("training.alpha", self.alpha, low=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ValidationSection:
+    """Validation settings.
+
+    Parameters
+    ----------
+    k_step : int, default=7
+        Horizon of the k-step-ahead prediction (the controller's ``N2`` by default).
+    max_lag : int, default=25
+        Largest lag of the Billings and Voon correlation tests.
+    """
+
+    k_step: int = 7
+    max_lag: int = 25
+
+    def __post_init__(self):
+        _int("validation.k_step", self.k_step, 1)
+        _int("validation.max_lag", self.max_lag, 1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerSection:
+    """Horizons and weights shared by the model-predictive controllers.
+
+    Parameters
+    ----------
+    N1 : int, default=1
+        First predicted sample of the tracking term.
+    N2 : int, default=7
+        Prediction horizon.
+    Nu : int, default=2
+        Control horizon (free moves), ``Nu <= N2``.
+    rho : float, default=0.05
+        Weight of the squared input moves.
+    method : str, default='L-BFGS-B'
+        Optimiser of the NNMPC and the ideal NMPC (see
+        :class:`~cstrctl.controllers.NNMPC`).
+    nnmpc_model : {'best', 'paper'}, default='best'
+        Which identified network the NNMPC predicts with.
+    bias_correction : bool, default=False
+        Offset-free correction of the NNMPC (output bias ``y(k) - yhat(k|k-1)``).
+    pi_tau_c : float, default=2.0
+        Closed-loop time constant (s) of the SIMC tuning of the PI controller.
+    lmpc_operating_input : float, default=1.0
+        Input ``w1`` (l/s) of the steady state the linear MPC is linearised at.
+    """
+
+    N1: int = 1
+    N2: int = 7
+    Nu: int = 2
+    rho: float = 0.05
+    method: str = "L-BFGS-B"
+    nnmpc_model: str = "best"
+    bias_correction: bool = False
+    pi_tau_c: float = 2.0
+    lmpc_operating_input: float = 1.0
+
+    def __post_init__(self):
+        _int("controller.N1", self.N1, 1)
+        _int("controller.N2", self.N2, 1)
+        _int("controller.Nu", self.Nu, 1)
+        if self.N2 < self.N1:
+            raise ConfigError(f"`controller.N2` must be >= `controller.N1`; got "
+                              f"N1={self.N1}, N2={self.N2}.")
+        if self.N2 < self.Nu:
+            raise ConfigError(f"`controller.N2` must be >= `controller.Nu` (no more free "
+                              f"moves than predicted samples); got N2={self.N2}, "
+                              f"Nu={self.Nu}.")
+        _real("controller.rho", self.rho, low=0)
+        _choice("controller.method", self.method,
+                ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab"))
+        _choice("controller.nnmpc_model", self.nnmpc_model, ("best", "paper"))
+        if not isinstance(self.bias_correction, bool):
+            _fail("controller.bias_correction", "true or false", self.bias_correction)
+        _real("controller.pi_tau_c", self.pi_tau_c, low=0, low_open=True)
+        _real("controller.lmpc_operating_input", self.lmpc_operating_input, low=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioSection:
+    """Which closed-loop scenarios to run.
+
+    Parameters
+    ----------
+    names : list of str, default=all four
+        Scenarios of :mod:`cstrctl.simulation`: ``matlab-demo``, ``steps``,
+        ``disturbance``, ``near-peak``.
+    duration : float, default=0.0
+        Length of every scenario (s); 0 keeps each scenario's own length.
+    """
+
+    names: tuple = SCENARIOS
+    duration: float = 0.0
+
+    def __post_init__(self):
+        if not isinstance(self.names, tuple) or not self.names:
+            _fail("scenarios.names", f"a non-empty list of {SCENARIOS}", self.names)
+        for name in self.names:
+            _choice("scenarios.names", name, SCENARIOS)
+        if len(set(self.names)) != len(self.names):
+            _fail("scenarios.names", "a list without repetitions", list(self.names))
+        _real("scenarios.duration", self.duration, low=0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SeedSection:
+    """Every seed of a run.
+
+    Parameters
+    ----------
+    data : int, default=0
+        Training record (MATLAB's example: seed 0, 8000 samples).
+    test_data : int, default=1
+        Test record.
+    training : int, default=0
+        Network initialisation.
+    scenarios : int, default=0
+        Random references, disturbances and measurement noise of the scenarios.
+    """
+
+    data: int = 0
+    test_data: int = 1
+    training: int = 0
+    scenarios: int = 0
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _int(f"seeds.{f.name}", getattr(self, f.name), 0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig:
+    """Everything a ``cstrctl run`` depends on, section by section.
+
+    Every section is a frozen dataclass validated on creation; :func:`load_config` reads
+    the same structure from TOML (one table per section, e.g. ``[controller]``).
+
+    Parameters
+    ----------
+    plant : CSTRParams
+    data : DataSection
+    network : NetworkSection
+    training : TrainingSection
+    validation : ValidationSection
+    controller : ControllerSection
+    scenarios : ScenarioSection
+    seeds : SeedSection
+
+    Examples
+    --------
+    >>> config = RunConfig.from_dict({"controller": {"N2": 10, "rho": 0.1}})
+    >>> config.controller.N2, config.controller.Nu
+    (10, 2)
+    >>> RunConfig.from_dict({"controller": {"N2": 1}})
+    Traceback (most recent call last):
+    ...
+    cstrctl.workflow.ConfigError: `controller.N2` must be >= `controller.Nu` (no more ...
+    """
+
+    plant: CSTRParams = field(default_factory=CSTRParams)
+    data: DataSection = field(default_factory=DataSection)
+    network: NetworkSection = field(default_factory=NetworkSection)
+    training: TrainingSection = field(default_factory=TrainingSection)
+    validation: ValidationSection = field(default_factory=ValidationSection)
+    controller: ControllerSection = field(default_factory=ControllerSection)
+    scenarios: ScenarioSection = field(default_factory=ScenarioSection)
+    seeds: SeedSection = field(default_factory=SeedSection)
+
+    def __post_init__(self):
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            if not isinstance(getattr(self, f.name), hints[f.name]):
+                raise ConfigError(f"`{f.name}` must be a {hints[f.name].__name__}; got "
+                                  f"{type(getattr(self, f.name)).__name__}.")
+
+    # ----------------------------------------------------------------- building
+    @classmethod
+    def from_dict(cls, mapping):
+        """Build from nested mappings (the parsed TOML); unknown keys are errors.
+
+        Raises
+        ------
+        ConfigError
+            Naming the key: unknown sections or keys, wrong types, bad values.
+        """
+        if not isinstance(mapping, dict):
+            raise ConfigError(f"a configuration must be a table of sections; got "
+                              f"{type(mapping).__name__}.")
+        hints = typing.get_type_hints(cls)
+        sections = {}
+        for name, table in mapping.items():
+            if name not in hints:
+                raise ConfigError(f"unknown configuration section `{name}`; known sections: "
+                                  f"{', '.join(hints)}.")
+            if not isinstance(table, dict):
+                raise ConfigError(f"`{name}` must be a table (a [{name}] section); got "
+                                  f"{type(table).__name__}.")
+            sections[name] = _build_section(name, hints[name], table)
+        return cls(**sections)
+
+    def to_dict(self):
+        """The configuration as nested JSON/TOML-friendly dicts (tuples as lists)."""
+        def plain(value):
+            if isinstance(value, tuple):
+                return [plain(v) for v in value]
+            return value
+
+        return {f.name: {k: plain(v) for k, v in dataclasses.asdict(getattr(self, f.name))
+                         .items()} for f in dataclasses.fields(self)}
+
+    def replace(self, **sections):
+        """A copy with whole sections replaced, or ``section={key: value}`` changes."""
+        changes = {}
+        for name, value in sections.items():
+            current = getattr(self, name)
+            changes[name] = (dataclasses.replace(current, **value)
+                             if isinstance(value, dict) else value)
+        return dataclasses.replace(self, **changes)
+
+    def quick(self):
+        """The ``--quick`` variant: small enough to run in well under a minute.
+
+        Changes (documented in the README): 2000 training and 800 test samples, the
+        sweep reduced to hidden sizes 3 and 7, fewer training iterations (sklearn 100,
+        LM 30), every scenario cut to 40 s.
+        """
+        return self.replace(
+            data={"n_samples": 2000, "test_n_samples": 800},
+            network={"sweep_hidden": (3, 7), "sweep_output_lags": (2,),
+                     "sweep_input_lags": (2,)},
+            training={"sklearn_max_iter": 100, "lm_max_iter": 30},
+            scenarios={"duration": 40.0})
+
+
+def _build_section(name, cls, table):
+    """One section from a TOML table, with the key named in every error."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for key, value in table.items():
+        full = f"{name}.{key}"
+        if key not in fields:
+            raise ConfigError(f"unknown configuration key `{full}`; known keys of [{name}]: "
+                              f"{', '.join(fields)}.")
+        values[key] = _coerce(full, hints[key], value, fields[key].default)
+    try:
+        return cls(**values)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        message = str(exc)
+        for key in fields:  # name the key in full: `Cb1` -> `plant.Cb1`
+            message = message.replace(f"`{key}`", f"`{name}.{key}`")
+        raise ConfigError(f"[{name}] {message}") from exc
+
+
+def _coerce(key, hint, value, default):
+    """Check a TOML value against a field's type; TOML arrays become tuples."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        allowed = tuple(t for t in typing.get_args(hint) if t is not type(None))
+    else:
+        allowed = (hint,)
+    if tuple in allowed or isinstance(default, tuple):
+        if not isinstance(value, list):
+            _fail(key, "a list", value)
+        return tuple(value)
+    if float in allowed:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(key, "a number", value)
+        return float(value)
+    if int in allowed:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(key, "an integer", value)
+        return value
+    if bool in allowed:
+        if not isinstance(value, bool):
+            _fail(key, "true or false", value)
+        return value
+    if str in allowed:
+        if not isinstance(value, str):
+            _fail(key, "a string", value)
+        return value
+    return value
+
+
+def load_config(path=None):
+    """Read a :class:`RunConfig` from a TOML file (defaults for everything not given).
+
+    Parameters
+    ----------
+    path : str or os.PathLike, optional
+        TOML file with optional tables ``[plant]``, ``[data]``, ``[network]``,
+        ``[training]``, ``[validation]``, ``[controller]``, ``[scenarios]``, ``[seeds]``.
+        None gives the defaults.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file does not exist.
+    ConfigError
+        If the file is not valid TOML, or a key is unknown or a value is bad (the message
+        names the key).
+    """
+    if path is None:
+        return RunConfig()
+    path = os.fspath(path)
+    with open(path, "rb") as fh:
+        try:
+            mapping = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    try:
+        return RunConfig.from_dict(mapping)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+
+
+# ------------------------------------------------------------------------ results
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SteadyStateMap:
+    """Every steady state of the plant over the input range, with the peak and the gain.
+
+    Attributes
+    ----------
+    w1 : ndarray, shape (n,)
+        Inputs (l/s).
+    Cb : ndarray, shape (n, 3)
+        Steady-state concentrations sorted by decreasing value (NaN where a branch does not
+        exist: one steady state below ``w1`` of about 3.61, three above).
+    gain : ndarray, shape (n,)
+        Steady-state gain ``dCb_ss/dw1`` of the upper branch.
+    peak : SteadyState
+        Maximum of the upper branch, where the gain changes sign.
+    """
+
+    w1: object
+    Cb: object
+    gain: object
+    peak: object
+
+    @classmethod
+    def from_plant(cls, plant, n_points=400):
+        """Sample the steady states of `plant` (a :class:`cstrctl.CSTR`) on its input range."""
+        import numpy as np
+
+        p = plant.params
+        w1 = np.linspace(max(p.u_min, 1e-3), p.u_max, n_points)
+        Cb = np.full((n_points, 3), np.nan)
+        for i, w in enumerate(w1):
+            values = [s.Cb for s in plant.steady_states(w)][:3]
+            Cb[i, :len(values)] = values
+        gain = np.gradient(Cb[:, 0], w1)
+        return cls(w1=w1, Cb=Cb, gain=gain, peak=plant.peak())
+
+    def summary(self):
+        """One readable line."""
+        return (f"SteadyStateMap: peak Cb = {self.peak.Cb:.4f} mol/l at w1 = "
+                f"{self.peak.w1:.4f} l/s; gain {self.gain[0]:+.3g} at w1 = {self.w1[0]:.3g}, "
+                f"{self.gain[-1]:+.3g} at w1 = {self.w1[-1]:.3g}")
+
+    def plot(self):
+        """Steady-state concentration (all branches) and gain against ``w1``.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib.pyplot as plt
+        import numpy as np
+
+        fig, (ax, axg) = plt.subplots(2, 1, sharex=True, figsize=(8, 6),
+                                      gridspec_kw={"height_ratios": [3, 2]})
+        labels = ("upper branch", "middle branch (unstable)", "lower branch")
+        styles = ("-", "--", ":")
+        for j in range(3):
+            if np.any(np.isfinite(self.Cb[:, j])):
+                ax.plot(self.w1, self.Cb[:, j], styles[j], color="C0", label=labels[j])
+        ax.plot(self.peak.w1, self.peak.Cb, "o", color="C3",
+                label=f"peak: $C_b$ = {self.peak.Cb:.3f} at $w_1$ = {self.peak.w1:.3f}")
+        ax.axvline(self.peak.w1, color="C3", lw=0.8, ls=":")
+        ax.set_ylabel("steady-state $C_b$ (mol/l)")
+        ax.set_title("Steady-state map of the CSTR")
+        ax.legend(loc="center left", bbox_to_anchor=(0.68, 0.45), fontsize=7)
+        zoom = ax.inset_axes((0.22, 0.1, 0.4, 0.5))
+        zoom.plot(self.w1, self.Cb[:, 0], color="C0")
+        zoom.plot(self.peak.w1, self.peak.Cb, "o", color="C3")
+        zoom.axvline(self.peak.w1, color="C3", lw=0.8, ls=":")
+        zoom.set_xlim(0.5, self.w1[-1])
+        zoom.set_ylim(self.Cb[-1, 0] - 0.3, self.peak.Cb + 0.2)
+        zoom.set_title("upper branch near the peak", fontsize=7)
+        zoom.tick_params(labelsize=7)
+        axg.plot(self.w1, self.gain, color="C1")
+        axg.axhline(0.0, color="0.4", lw=0.8)
+        axg.axvline(self.peak.w1, color="C3", lw=0.8, ls=":", label="gain sign change")
+        axg.set_yscale("symlog", linthresh=1.0)
+        axg.set_ylabel("gain $dC_b/dw_1$ (mol s/l$^2$)")
+        axg.set_xlabel("feed flow $w_1$ (l/s)")
+        axg.legend(loc="upper right", fontsize=8)
+        fig.tight_layout()
+        return fig
+
+
+@dataclass(kw_only=True, eq=False)
+class RunResult:
+    """Everything a run produced (before it is written to disk).
+
+    Attributes
+    ----------
+    config : RunConfig
+    metadata : dict
+        Versions, git commit, host, timings.
+    steady_state_map : SteadyStateMap
+    data, train, validation, test : IODataset
+        The identification record, its time-ordered split, and the test record.
+    models : dict
+        ``{structure: NARXModel}``; ``"paper"`` is the 4-7-1 network, ``"best"`` the best
+        structure of the search.
+    identification : dict
+        ``{structure: validation result}`` (see :mod:`cstrctl.validation`).
+    sweep : object or None
+        The structure search (hidden-size sweep) result.
+    closed_loop : dict
+        ``{scenario: {controller: ClosedLoopResult}}``.
+    """
+
+    config: RunConfig
+    metadata: dict = field(default_factory=dict)
+    steady_state_map: SteadyStateMap | None = None
+    data: object = None
+    train: object = None
+    validation: object = None
+    test: object = None
+    models: dict = field(default_factory=dict)
+    identification: dict = field(default_factory=dict)
+    sweep: object = None
+    closed_loop: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------- metadata
+def run_metadata():
+    """Versions of the packages a run depends on, the Python version and the git commit."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    versions = {"python": platform.python_version()}
+    for name in ("cstrctl", "numpy", "scipy", "control", "scikit-learn", "cvxpy", "osqp",
+                 "matplotlib", "tqdm"):
+        try:
+            versions[name] = version(name)
+        except PackageNotFoundError:
+            versions[name] = "not installed"
+    return {"versions": versions, "git_commit": git_commit(), "platform": platform.platform()}
+
+
+def git_commit():
+    """The commit of the cstrctl source tree (``+dirty`` with local changes), or None."""
+    import subprocess
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                                text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True, timeout=5,
+                               check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit + ("+dirty" if dirty else "") if commit else None
+
+
+# ------------------------------------------------------------------------- stages
+class _Progress:
+    """One tqdm bar over the work units of a run (quiet when disabled)."""
+
+    def __init__(self, total, enabled):
+        from tqdm.auto import tqdm
+
+        self._bar = tqdm(total=total, disable=not enabled, desc="cstrctl run", unit="step",
+                         leave=True, dynamic_ncols=True)
+
+    def stage(self, text):
+        self._bar.set_description(text, refresh=True)
+
+    def advance(self, n=1):
+        self._bar.update(n)
+
+    def close(self):
+        self._bar.close()
+
+
+def _n_units(config):
+    return 1 + 2 + 1 + len(config.scenarios.names) * len(CONTROLLERS) + 1
+
+
+def stage_data(result, progress):
+    """Identification record (split in time order) and the separate test record."""
+    from cstrctl.data import IdentificationConfig, generate_identification_data
+    from cstrctl.plant import CSTR
+
+    c, seeds = result.config, result.config.seeds
+    progress.stage("steady states, data")
+    result.steady_state_map = SteadyStateMap.from_plant(CSTR(c.plant))
+    common = dict(dt=c.data.dt, excitation=c.data.excitation, hold_min=c.data.hold_min,
+                  hold_max=c.data.hold_max, noise_std=c.data.noise_std, params=c.plant,
+                  u_min=c.plant.u_min, u_max=c.plant.u_max)
+    result.data = generate_identification_data(IdentificationConfig(
+        n_samples=c.data.n_samples, seed=seeds.data, **common))
+    result.train, result.validation = result.data.split(c.data.validation_fraction)
+    result.test = generate_identification_data(IdentificationConfig(
+        n_samples=c.data.test_n_samples, seed=seeds.test_data, **common))
+    progress.advance()
+
+
+def stage_identification(result, progress):
+    """Fit the paper's network and search for the best structure."""
+    from cstrctl.narx import NARXModel
+
+    c = result.config
+    net, tr = c.network, c.training
+    progress.stage("NARX: paper network")
+    paper = NARXModel(n_output_lags=net.n_output_lags, n_input_lags=net.n_input_lags,
+                      input_delay=net.input_delay, hidden_layer_size=net.n_hidden,
+                      activation=net.activation, alpha=tr.alpha,
+                      init_max_iter=tr.sklearn_max_iter, max_nfev=tr.lm_max_iter,
+                      random_state=c.seeds.training)
+    result.models["paper"] = _quiet_fit(paper, result.train)
+    progress.advance()
+    progress.stage("NARX: structure search")
+    result.models["best"] = result.models["paper"]
+    progress.advance()
+
+
+def _quiet_fit(model, data):
+    """Fit without ConvergenceWarnings on the console (they are reported in the summary)."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return model.fit(data)
+
+
+def stage_validation(result, progress):
+    """One-step, k-step and free-run errors, Billings tests, on every record."""
+    progress.stage("validation")
+    k = result.config.validation.k_step
+    for name, model in result.models.items():
+        result.identification[name] = {
+            part: model.score_record(data.u, data.y, k=k)
+            for part, data in (("train", result.train), ("validation", result.validation),
+                               ("test", result.test))}
+    progress.advance()
+
+
+def make_controllers(config, plant, models):
+    """The controllers of a run, by name (fresh objects; ``reset`` happens in the loop)."""
+    from cstrctl.controllers import OpenLoop, PIController
+    from cstrctl.controllers.lmpc import LinearMPC, LinearMPCConfig
+    from cstrctl.controllers.nmpc import IdealNMPC, NMPCConfig
+    from cstrctl.controllers.nnmpc import NNMPC, NNMPCConfig
+
+    c = config.controller
+    p = config.plant
+    mpc = dict(N1=c.N1, N2=c.N2, Nu=c.Nu, rho=c.rho, u_min=p.u_min, u_max=p.u_max,
+               dt=config.data.dt)
+    return {
+        "nnmpc": lambda: NNMPC(models[c.nnmpc_model], NNMPCConfig(
+            method=c.method, bias_correction=c.bias_correction, **mpc)),
+        "lmpc": lambda: LinearMPC(plant, LinearMPCConfig(
+            operating_input=c.lmpc_operating_input, **mpc)),
+        "pi": lambda: PIController.simc(plant, w1=c.lmpc_operating_input, tau_c=c.pi_tau_c,
+                                        dt=config.data.dt),
+        "nmpc": lambda: IdealNMPC(plant, NMPCConfig(method=c.method, **mpc)),
+        "open-loop": lambda: OpenLoop(dt=config.data.dt, u_min=p.u_min, u_max=p.u_max),
+    }
+
+
+def make_scenarios(config, plant):
+    """The configured scenarios, with the run's seed, plant and duration."""
+    from cstrctl.simulation import scenario
+
+    out = {}
+    dt = config.data.dt
+    for name in config.scenarios.names:
+        sc = scenario(name, seed=config.seeds.scenarios, dt=dt)
+        if config.plant != CSTRParams() and name != "matlab-demo":
+            # start at rest on this plant: the steady state of the input applied before
+            sc = sc.with_changes(x0=tuple(plant.steady_states(sc.u_prev)[0].x))
+        if config.scenarios.duration > 0:
+            n = max(round(config.scenarios.duration / dt), 2)
+            changes = {"n_samples": n}
+            if not callable(sc.reference):
+                ref = sc.reference[:n]
+                changes["reference"] = ref + (ref[-1],) * (n - len(ref))
+            sc = sc.with_changes(**changes)
+        out[name] = sc
+    return out
+
+
+def stage_closed_loop(result, progress):
+    """Every controller on every scenario."""
+    from cstrctl.plant import CSTR
+    from cstrctl.simulation import run_closed_loop
+
+    plant = CSTR(result.config.plant)
+    factories = make_controllers(result.config, plant, result.models)
+    for name, sc in make_scenarios(result.config, plant).items():
+        result.closed_loop[name] = {}
+        for controller in CONTROLLERS:
+            progress.stage(f"closed loop: {name}, {controller}")
+            result.closed_loop[name][controller] = run_closed_loop(
+                plant, factories[controller](), sc)
+            progress.advance()
+
+
+#: The stages of a run, in order (the report is written after them).
+STAGES = ("stage_data", "stage_identification", "stage_validation", "stage_closed_loop")
+
+
+# ------------------------------------------------------------------------ outputs
+def _finite(value):
+    """JSON-safe float: NaN and inf become None."""
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def summary_dict(result):
+    """The ``summary.json`` content of a run (identification and closed-loop metrics).
+
+    Keys::
+
+        {"identification": {STRUCTURE: {"nrmse_one_step_test", "nrmse_k_step_test",
+            "nrmse_free_run_test", ..., "billings": {TEST: {"n_outside", "n_lags",
+            "passed"}}}},
+         "closed_loop": {SCENARIO: {CONTROLLER: {"iae", "ise", "tv_u", "max_overshoot",
+            "u_min", "u_max", "failed_steps", "solve_ms_median", "solve_ms_p95", ...}}},
+         "config": ..., "metadata": ...}
+    """
+    ident = {}
+    for name, scores in result.identification.items():
+        entry = {}
+        for part in ("train", "validation", "test"):
+            for kind in ("one_step", "k_step", "free_run"):
+                entry[f"nrmse_{kind}_{part}"] = _finite(scores[part][kind])
+        entry["billings"] = {}
+        ident[name] = entry
+    closed = {}
+    for name, runs in result.closed_loop.items():
+        closed[name] = {}
+        for controller, res in runs.items():
+            m = res.metrics()
+            closed[name][controller] = {
+                "label": res.controller, "iae": _finite(m.iae), "ise": _finite(m.ise),
+                "itae": _finite(m.itae), "tv_u": _finite(m.tv_u),
+                "max_overshoot": _finite(m.max_overshoot),
+                "max_settling_time": _finite(m.max_settling_time),
+                "max_abs_offset": _finite(m.max_abs_offset),
+                "time_on_bound": _finite(m.time_on_bound),
+                "u_min": _finite(m.u_min), "u_max": _finite(m.u_max),
+                "failed_steps": int(m.n_failed),
+                "solve_ms_median": _finite(m.solve_ms_median),
+                "solve_ms_p95": _finite(m.solve_ms_p95)}
+    return {"identification": ident, "closed_loop": closed, "config": result.config.to_dict(),
+            "metadata": result.metadata}
+
+
+def build_report(result):
+    """The pages of ``report.pdf`` (a :class:`cstrctl.reports.Report`) from a run result."""
+    from cstrctl import reports
+
+    return reports.run_report(result)
+
+
+def run(config=None, out_dir="reports", *, quick=False, progress=None):
+    """Run the whole workflow and write ``report.pdf``, ``summary.json`` and PNG figures.
+
+    Parameters
+    ----------
+    config : RunConfig, optional
+        Defaults when omitted.
+    out_dir : str or os.PathLike, default='reports'
+        Output folder, created if missing. Files are built in a temporary folder inside it
+        and moved into place one by one (``os.replace``) only after every stage succeeded,
+        ``report.pdf`` last: an interrupted run leaves no half-written report.
+    quick : bool, default=False
+        Use :meth:`RunConfig.quick` (smaller data, shorter scenarios).
+    progress : bool, optional
+        Show a progress bar on stderr; default: only when stderr is a terminal.
+
+    Returns
+    -------
+    dict
+        The summary (as written to ``summary.json``) with ``"files"`` added.
+    """
+    import json
+    import shutil
+    import sys
+    import tempfile
+    import time
+
+    config = RunConfig() if config is None else config
+    if not isinstance(config, RunConfig):
+        raise TypeError(f"`config` must be a RunConfig; got {type(config).__name__}.")
+    if quick:
+        config = config.quick()
+    if progress is None:
+        progress = sys.stderr.isatty()
+    out_dir = os.fspath(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    result = RunResult(config=config, metadata={**run_metadata(), "quick": bool(quick)})
+    timings = result.metadata.setdefault("timings_s", {})
+    bar = _Progress(_n_units(config), bool(progress))
+    tmp = tempfile.mkdtemp(prefix=".cstrctl-run-", dir=out_dir)
+    try:
+        module = sys.modules[__name__]
+        for stage in STAGES:
+            start = time.perf_counter()
+            getattr(module, stage)(result, bar)
+            timings[stage.removeprefix("stage_")] = round(time.perf_counter() - start, 3)
+        bar.stage("report")
+        start = time.perf_counter()
+        report = build_report(result)
+        written = report.write(tmp, metadata={"Subject": "cstrctl run"})
+        timings["report"] = round(time.perf_counter() - start, 3)
+        summary = summary_dict(result)
+        summary["report"] = {"n_pages": written["n_pages"], "pages": report.names}
+        with open(os.path.join(tmp, "summary.json"), "w") as fh:
+            json.dump(summary, fh, indent=2, allow_nan=False)
+        bar.advance()
+        files = [os.path.basename(p) for p in written["pngs"]] + ["summary.json",
+                                                                  "report.pdf"]
+        for name in files:
+            os.replace(os.path.join(tmp, name), os.path.join(out_dir, name))
+    finally:
+        bar.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    summary["files"] = [os.path.join(out_dir, name) for name in files]
+    return summary
