@@ -36,6 +36,55 @@ def _add_data_parser(subparsers):
     p.set_defaults(func=_cmd_data)
 
 
+def _cmd_run(args):
+    from cstrctl.workflow import load_config, run
+
+    config = load_config(args.config)  # every key checked before any work
+    summary = run(config, args.out, quick=args.quick)
+    print(f"wrote {summary['report']['n_pages']}-page report, summary.json and "
+          f"{len(summary['files']) - 2} figures to {args.out}")
+    return 0
+
+
+def _add_run_parser(subparsers):
+    p = subparsers.add_parser(
+        "run", help="the whole workflow: data, NARX fit, validation, every controller, "
+                    "report.pdf + summary.json")
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="TOML file changing any parameter (sections [plant], [data], "
+                        "[network], [training], [validation], [controller], [scenarios], "
+                        "[seeds])")
+    p.add_argument("--out", default="reports", help="output folder (reports/)")
+    p.add_argument("--quick", action="store_true",
+                   help="smaller data and shorter scenarios (under a minute)")
+    p.set_defaults(func=_cmd_run)
+
+
+def _cmd_notebooks(args):
+    from cstrctl.reports import notebook_pdfs
+
+    try:
+        written = notebook_pdfs(args.notebooks, args.out, timeout=args.timeout,
+                                names=args.only or None, progress=sys.stderr.isatty())
+    except RuntimeError as exc:  # a notebook failed to execute or convert
+        print(f"cstrctl notebooks: error: {exc}", file=sys.stderr)
+        return 1
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def _add_notebooks_parser(subparsers):
+    p = subparsers.add_parser(
+        "notebooks", help="execute the notebooks and convert each to PDF (nbconvert, TeX)")
+    p.add_argument("--notebooks", default="notebooks", help="notebook folder (notebooks/)")
+    p.add_argument("--out", default="reports", help="output folder for the PDFs (reports/)")
+    p.add_argument("--timeout", type=int, default=600, help="per-cell timeout in s (600)")
+    p.add_argument("--only", nargs="+", metavar="NAME",
+                   help="only these notebooks (file names or stems, e.g. 01_plant)")
+    p.set_defaults(func=_cmd_notebooks)
+
+
 def build_parser():
     """The argument parser with every subcommand."""
     from cstrctl import __version__
@@ -46,6 +95,8 @@ def build_parser():
     parser.add_argument("--version", action="version", version=f"cstrctl {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_data_parser(subparsers)
+    _add_run_parser(subparsers)
+    _add_notebooks_parser(subparsers)
     return parser
 
 
