@@ -287,6 +287,8 @@ class IdentificationConfig:
     params: CSTRParams = field(default_factory=CSTRParams)
 
     def __post_init__(self):
+        if not isinstance(self.params, CSTRParams):
+            raise TypeError(f"`params` must be a CSTRParams; got {type(self.params).__name__}.")
         check_int("n_samples", self.n_samples, minimum=1)
         check_finite_positive("dt", self.dt)
         if self.excitation not in EXCITATIONS:
@@ -318,8 +320,6 @@ class IdentificationConfig:
         check_int("n_drop", self.n_drop, minimum=0)
         check_finite_positive("noise_std", self.noise_std, allow_zero=True)
         check_int("seed", self.seed, minimum=0)
-        if not isinstance(self.params, CSTRParams):
-            raise TypeError(f"`params` must be a CSTRParams; got {type(self.params).__name__}.")
 
     def initial_state(self):
         """`x0`, or the steady state at ``w1 = 1`` when it was not given."""
