@@ -3,10 +3,12 @@
 from importlib.metadata import PackageNotFoundError, version
 
 from cstrctl.plant import CSTR, CSTRParams, SteadyState
+from cstrctl.simulation import ClosedLoopResult, Scenario, run_closed_loop, scenario
 
 try:
     __version__ = version("cstrctl")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
-__all__ = ["CSTR", "CSTRParams", "SteadyState", "__version__"]
+__all__ = ["CSTR", "CSTRParams", "ClosedLoopResult", "Scenario", "SteadyState", "__version__",
+           "run_closed_loop", "scenario"]
