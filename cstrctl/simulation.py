@@ -169,8 +169,7 @@ class Scenario:
 
 
 def _staircase(values, hold, dt):
-    per = round(hold / dt)
-    return tuple(float(v) for v in np.repeat(values, per))
+    return np.repeat(np.asarray(values, dtype=float), max(round(hold / dt), 1))
 
 
 def _matlab_demo_reference(n_samples, dt, rng=None):
@@ -196,7 +195,9 @@ def scenario(name, /, **changes) -> Scenario:
         - ``near-peak``: from the steady state at 21.2 (``w1 = 0.812``), setpoints 21.2,
           21.3, 21.4, 21.5, 21.6 (peak 21.666), each 30 s (750 samples).
     **changes
-        Fields to override (e.g. ``seed=3``, ``noise_std=0.05``).
+        Fields to override (e.g. ``seed=3``, ``noise_std=0.05``). The setpoint holds are
+        in seconds, so a changed ``dt`` keeps them; a changed ``n_samples`` without a
+        ``reference`` cuts the preset's reference or extends its last setpoint.
 
     Returns
     -------
@@ -207,53 +208,70 @@ def scenario(name, /, **changes) -> Scenario:
     >>> s = scenario("steps")
     >>> s.n_samples, s.x0[0], round(s.x0[1], 4), s.reference[100]
     (600, 30.25, 21.4764, 19.5)
+    >>> scenario("steps", dt=0.1).n_samples
+    1200
     """
     if name not in SCENARIOS:
         raise ValueError(f"`name` must be one of {sorted(SCENARIOS)}; got {name!r}.")
     return SCENARIOS[name](**changes)
 
 
+def _preset(base, duration, changes):
+    """A Scenario from preset fields `base`, `duration` (s) and user `changes`."""
+    dt = check_finite_positive("dt", changes.get("dt", 0.2))
+    fields = {**base, "dt": dt, "n_samples": max(round(duration / dt), 1)}
+    if "hold" in fields:
+        fields["reference"] = _staircase(fields.pop("reference"), fields.pop("hold"), dt)
+    fields.update(changes)
+    ref = fields["reference"]
+    if "reference" not in changes and not callable(ref):
+        n = check_int("n_samples", fields["n_samples"], minimum=1)
+        ref = np.asarray(ref)[:n]
+        fields["reference"] = np.concatenate([ref, np.full(n - ref.size, ref[-1])])
+    return Scenario(**fields)
+
+
 def _steps(**changes):
     ss = CSTR().steady_states(1.0)[0]
-    base = dict(name="steps", n_samples=600, x0=(ss.h, ss.Cb),
-                reference=_staircase(STEPS_SETPOINTS, 20.0, 0.2), u_prev=1.0,
+    base = dict(name="steps", x0=(ss.h, ss.Cb), reference=STEPS_SETPOINTS, hold=20.0,
+                u_prev=1.0,
                 description="setpoint steps 21.4764, 19.5, 21.0, 18.5, 21.5, 20.0 (20 s each)")
-    return Scenario(**{**base, **changes})
+    return _preset(base, 120.0, changes)
 
 
 def _matlab_demo(**changes):
-    base = dict(name="matlab-demo", n_samples=600, x0=(30.0, 22.0),
-                reference=_matlab_demo_reference, u_prev=1.0,
+    base = dict(name="matlab-demo", x0=(30.0, 22.0), reference=_matlab_demo_reference,
+                u_prev=1.0,
                 description="random setpoints in [20, 23], new every 20 s (MATLAB's demo)")
-    return Scenario(**{**base, **changes})
+    return _preset(base, 120.0, changes)
 
 
 def _disturbance(**changes):
     plant = CSTR()
     w1 = plant.inputs_for_concentration(21.0)[0]
     ss = plant.steady_states(w1)[0]
-    base = dict(name="disturbance", n_samples=600, x0=(ss.h, ss.Cb),
-                reference=(21.0,) * 600, u_prev=w1, cb1_steps=((20.0, 24.6),),
-                w2_steps=((60.0, 0.11),), noise_std=0.02,
+    base = dict(name="disturbance", x0=(ss.h, ss.Cb), reference=(21.0,), hold=120.0,
+                u_prev=w1, cb1_steps=((20.0, 24.6),), w2_steps=((60.0, 0.11),),
+                noise_std=0.02,
                 description="regulate at 21.0; Cb1 24.9->24.6 at 20 s, w2 0.1->0.11 at 60 s,"
                             " noise 0.02")
-    return Scenario(**{**base, **changes})
+    return _preset(base, 120.0, changes)
 
 
 def _near_peak(**changes):
     plant = CSTR()
     w1 = plant.inputs_for_concentration(NEAR_PEAK_SETPOINTS[0])[0]
     ss = plant.steady_states(w1)[0]
-    base = dict(name="near-peak", n_samples=750, x0=(ss.h, ss.Cb),
-                reference=_staircase(NEAR_PEAK_SETPOINTS, 30.0, 0.2), u_prev=w1,
+    base = dict(name="near-peak", x0=(ss.h, ss.Cb), reference=NEAR_PEAK_SETPOINTS, hold=30.0,
+                u_prev=w1,
                 description="setpoints 21.2 -> 21.6 towards the peak 21.666 (30 s each)")
-    return Scenario(**{**base, **changes})
+    return _preset(base, 150.0, changes)
 
 
 #: The named scenarios: name -> factory taking field overrides.
 SCENARIOS = {"matlab-demo": _matlab_demo, "steps": _steps, "disturbance": _disturbance,
              "near-peak": _near_peak}
-_preset = scenario
+_named = scenario
 
 
 # ------------------------------------------------------------------------------ metrics
@@ -641,7 +659,7 @@ def run_closed_loop(plant, controller, scenario, *, label=None) -> ClosedLoopRes
     >>> round(res.metrics().iae, 4), res.metrics().tv_u
     (0.0, 0.0)
     """
-    sc = _preset(scenario) if isinstance(scenario, str) else scenario
+    sc = _named(scenario) if isinstance(scenario, str) else scenario
     if not isinstance(plant, CSTR):
         raise TypeError(f"`plant` must be a CSTR; got {type(plant).__name__}.")
     if not isinstance(controller, Controller):

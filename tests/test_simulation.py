@@ -122,6 +122,19 @@ def test_presets_match_the_design():
     assert scenario("near-peak").x0[1] == pytest.approx(21.2)
 
 
+def test_presets_keep_their_timing_under_changes():
+    fine = scenario("steps", dt=0.1)
+    assert fine.n_samples == 1200 and fine.duration == pytest.approx(120.0)
+    np.testing.assert_array_equal(fine.reference_signal()[::200],
+                                  scenario("steps").reference_signal()[::100])
+    short = scenario("steps", n_samples=150).reference_signal()
+    np.testing.assert_array_equal(short, np.repeat([21.4764, 19.5], [100, 50]))
+    long = scenario("near-peak", n_samples=800).reference_signal()
+    assert long.size == 800 and np.all(long[750:] == 21.6)
+    assert scenario("matlab-demo", dt=0.5).reference_signal().size == 240
+    assert scenario("disturbance", dt=0.5).plant_changes(PLANT).keys() == {40, 120}
+
+
 def test_disturbance_setpoint_stays_reachable():
     s = scenario("disturbance")
     assert s.noise_std > 0 and s.cb1_steps and s.w2_steps
