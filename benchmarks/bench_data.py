@@ -1,0 +1,83 @@
+"""How long identification data takes to generate.
+
+Times ``generate_identification_data`` for 8000 samples (MATLAB's training record) and
+100 000 samples, and, in the same process, a naive baseline that simulates the same 8000
+samples with one ``solve_ivp`` call per sample (same integrator and tolerances), the way
+a sample-by-sample loop does. Prints medians over the repeats and the speed-up.
+
+Run from the repository root::
+
+    python benchmarks/bench_data.py            # 5 repeats
+    python benchmarks/bench_data.py --repeats 9
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from cstrctl import __version__
+from cstrctl.data import IdentificationConfig, generate_identification_data
+from cstrctl.plant import CSTR
+
+
+def median_time(func, repeats):
+    times = []
+    result = None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = func()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), min(times), result
+
+
+def naive_per_sample(plant, x0, u, dt, rtol=1e-10, atol=1e-12):
+    """One solve_ivp call per sample with the state carried over (the baseline)."""
+    x = np.empty((u.size, 2))
+    x[0] = x0
+    for k in range(u.size - 1):
+        sol = solve_ivp(lambda t, s, w=u[k]: plant.rhs(t, s, w), (0.0, dt), x[k],
+                        method="DOP853", rtol=rtol, atol=atol)
+        x[k + 1] = sol.y[:, -1]
+    return x
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="repeats per timing (5)")
+    args = parser.parse_args(argv)
+    repeats = max(args.repeats, 1)
+
+    print(f"cstrctl {__version__}, numpy {np.__version__}, Python {platform.python_version()}"
+          f", {platform.machine()}; median (min) of {repeats} repeats")
+    rows = {}
+    for n in (8000, 100_000):
+        config = IdentificationConfig(n_samples=n, seed=0)
+        med, best, ds = median_time(lambda c=config: generate_identification_data(c), repeats)
+        rows[n] = (med, ds)
+        print(f"generate_identification_data, {n:>7} samples: {med:8.3f} s ({best:.3f} s), "
+              f"{1e6 * med / n:6.1f} us/sample")
+
+    config = IdentificationConfig(n_samples=8000, seed=0, output_limits=(20.0, 23.0))
+    med, best, ds = median_time(lambda: generate_identification_data(config), repeats)
+    print(f"  with output limits (20, 23),   8000 samples: {med:8.3f} s ({best:.3f} s), "
+          f"{len(ds.segment_starts)} segments")
+
+    fast_time, fast = rows[8000]
+    plant = CSTR()
+    base_time, base_best, x_naive = median_time(
+        lambda: naive_per_sample(plant, fast.x[0], fast.u[:, 0], fast.dt), repeats)
+    print(f"baseline: one solve_ivp call per sample, 8000 samples: {base_time:8.3f} s "
+          f"({base_best:.3f} s)")
+    print(f"speed-up of generate_identification_data over the baseline: "
+          f"{base_time / fast_time:.1f}x")
+    print(f"max |x_fast - x_naive| over the 8000 samples: {np.abs(fast.x - x_naive).max():.2e}")
+
+
+if __name__ == "__main__":
+    main()
