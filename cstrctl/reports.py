@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 import os
 
-__all__ = ["Report", "table_figure", "text_figure", "write_png"]
+__all__ = ["Report", "TeXNotFoundError", "check_tex", "notebook_pdfs", "run_report",
+           "structure_text", "table_figure", "text_figure", "write_png"]
 
 #: Page size of text and table pages (inches, A4 landscape).
 PAGE_SIZE = (11.69, 8.27)
@@ -91,8 +92,9 @@ def table_figure(title, header, rows, *, notes=None, col_widths=None):
                      cellLoc="center", colWidths=col_widths)
     table.auto_set_font_size(False)
     table.set_fontsize(8 if len(header) > 8 else 9)
+    two_lines = any("\n" in h for h in header)
     for (row, _), cell in table.get_celld().items():
-        cell.set_height(height)
+        cell.set_height(height * (1.8 if row == 0 and two_lines else 1.0))
         if row == 0:
             cell.set_text_props(weight="bold")
             cell.set_facecolor("0.9")
@@ -248,9 +250,9 @@ def _legend_label(name, res):
 
 
 def _metrics_table(result):
-    header = ["scenario", "controller", "IAE", "ISE", "TV(u)", "overshoot %",
-              "settling s", "|offset|", "u min", "u max", "failed", "solve ms med",
-              "solve ms p95"]
+    header = ["scenario", "controller", "IAE", "ISE", "TV(u)", "max over-\nshoot (%)",
+              "max settling\ntime (s)", "max\n|offset|", "u min\n(l/s)", "u max\n(l/s)",
+              "failed\nsteps", "solve (ms)\nmedian", "solve (ms)\n95th pct"]
     rows = []
     for scenario, runs in result.closed_loop.items():
         for name, res in runs.items():
@@ -259,6 +261,75 @@ def _metrics_table(result):
                          m.max_settling_time, m.max_abs_offset, m.u_min, m.u_max,
                          m.n_failed, m.solve_ms_median, m.solve_ms_p95])
     return header, rows
+
+
+def structure_text(name, model):
+    """E.g. ``'paper: 4-7-1 NARX (na=2, nb=2, nk=0), one_step loss'``."""
+    n_in = model.n_output_lags + model.n_input_lags
+    return (f"{name}: {n_in}-{model.hidden_layer_size}-1 NARX (na={model.n_output_lags}, "
+            f"nb={model.n_input_lags}, nk={model.input_delay}), {model.loss} loss")
+
+
+_KINDS = (("one_step", "one-step-ahead (figures 4-5)"), ("k_step", "k-step-ahead"),
+          ("free_run", "free-run simulation"))
+
+
+def _identification_pages(report, result):
+    for name, val in result.identification.items():
+        text = structure_text(name, result.models[name])
+        for kind, title in _KINDS:
+            fig = val.plot(kind)
+            if kind == "k_step":
+                title = f"{val.k}-step-ahead (the controller's N2)"
+            fig.suptitle(f"{text}\n{title} prediction on training, validation and test "
+                         "data")
+            report.add(f"validation-{name}-{kind.replace('_', '-')}", fig)
+        fig = val.plot_correlations("test")
+        fig.suptitle(f"{text}\nBillings-Voon (and Billings-Zhu) correlation tests of the "
+                     f"one-step residuals, test data (N = {val.correlation['test'].n_samples})")
+        report.add(f"correlation-{name}", fig)
+
+
+def _identification_tables(report, result):
+    header = ["structure", "weights"] + [f"{kind}\n{part}" for part in ("train", "val", "test")
+                                         for kind in ("1-step", "k-step", "free run")] + \
+        ["Billings\ntest data", "Billings\ntraining"]
+    rows = []
+    for name, val in result.identification.items():
+        model = result.models[name]
+        n_in = model.n_output_lags + model.n_input_lags
+        row = [f"{name} ({n_in}-{model.hidden_layer_size}-1)",
+               model.hidden_layer_size * (n_in + 2) + 1]
+        for record in ("training", "validation", "test"):
+            row += [val.statistics(record, kind).nrmse for kind, _ in _KINDS]
+        for record in ("test", "training"):
+            tests = val.correlation[record]
+            row.append(f"{len(tests) - len(tests.failed)}/{len(tests)} "
+                       f"{'pass' if tests.passed else 'FAIL'}")
+        rows.append(row)
+    k = next(iter(result.identification.values())).k if result.identification else 0
+    report.add("identification-statistics", table_figure(
+        "Identification statistics: NRMSE = RMSE / std(y)", header, rows,
+        notes=f"NRMSE of one-step, {k}-step-ahead and free-run predictions on the training "
+              "block, the validation block (last 25 % of the record) and the separate test "
+              "record; 0 is perfect, 1 is no better than the mean. Billings: correlation "
+              "tests passed (of 5 Billings-Voon + 2 Billings-Zhu) and the overall verdict at "
+              "family-wise level 5 % (Bonferroni)."), png=False)
+    header = ["structure", "record"] + [t.text for t in
+                                        next(iter(result.identification.values()))
+                                        .correlation["test"]]
+    rows = []
+    for name, val in result.identification.items():
+        for record in ("training", "test"):
+            rows.append([name, record] + [
+                f"{t.n_outside}/{t.n_counted} (<= {t.threshold}) "
+                f"{'pass' if t.passed else 'FAIL'}" for t in val.correlation[record]])
+    report.add("billings-tests", table_figure(
+        "Correlation tests: lags outside the 95 % band / lags counted (allowed)", header,
+        rows, notes="Band +-1.96/sqrt(N), correlations with the mean removed. A test "
+                    "fails when more lags fall outside than a white residual would give "
+                    "with probability 5 % (the count's null distribution accounts for "
+                    "correlated lags)."), png=False)
 
 
 def run_report(result):
@@ -283,6 +354,9 @@ def run_report(result):
         fig.axes[0].set_title(f"Identification data (figure 2): {result.data.n_samples} "
                               f"samples, dt = {result.data.dt} s")
         report.add("data", fig)
+    if result.identification:
+        _identification_pages(report, result)
+        _identification_tables(report, result)
     for scenario, runs in result.closed_loop.items():
         _closed_loop_pages(report, scenario, runs)
     if result.closed_loop:

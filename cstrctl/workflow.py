@@ -740,14 +740,16 @@ def _quiet_fit(model, data):
 
 
 def stage_validation(result, progress):
-    """One-step, k-step and free-run errors, Billings tests, on every record."""
+    """One-step, k-step and free-run predictions and the correlation tests, every record."""
+    from cstrctl.validation import validate_model
+
     progress.stage("validation")
-    k = result.config.validation.k_step
+    v = result.config.validation
+    records = {"training": result.train, "validation": result.validation,
+               "test": result.test}
     for name, model in result.models.items():
-        result.identification[name] = {
-            part: model.score_record(data.u, data.y, k=k)
-            for part, data in (("train", result.train), ("validation", result.validation),
-                               ("test", result.test))}
+        result.identification[name] = validate_model(model, records, k=v.k_step,
+                                                     max_lag=v.max_lag)
     progress.advance()
 
 
@@ -781,17 +783,13 @@ def make_scenarios(config, plant):
     out = {}
     dt = config.data.dt
     for name in config.scenarios.names:
-        sc = scenario(name, seed=config.seeds.scenarios, dt=dt)
+        changes = {"seed": config.seeds.scenarios, "dt": dt}
+        if config.scenarios.duration > 0:
+            changes["n_samples"] = max(round(config.scenarios.duration / dt), 2)
+        sc = scenario(name, **changes)
         if config.plant != CSTRParams() and name != "matlab-demo":
             # start at rest on this plant: the steady state of the input applied before
             sc = sc.with_changes(x0=tuple(plant.steady_states(sc.u_prev)[0].x))
-        if config.scenarios.duration > 0:
-            n = max(round(config.scenarios.duration / dt), 2)
-            changes = {"n_samples": n}
-            if not callable(sc.reference):
-                ref = sc.reference[:n]
-                changes["reference"] = ref + (ref[-1],) * (n - len(ref))
-            sc = sc.with_changes(**changes)
         out[name] = sc
     return out
 
@@ -836,12 +834,21 @@ def summary_dict(result):
          "config": ..., "metadata": ...}
     """
     ident = {}
-    for name, scores in result.identification.items():
-        entry = {}
-        for part in ("train", "validation", "test"):
+    for name, val in result.identification.items():
+        entry = {"structure": _structure(result.models[name])}
+        for part, record in (("train", "training"), ("validation", "validation"),
+                             ("test", "test")):
             for kind in ("one_step", "k_step", "free_run"):
-                entry[f"nrmse_{kind}_{part}"] = _finite(scores[part][kind])
-        entry["billings"] = {}
+                stats = val.statistics(record, kind)
+                entry[f"nrmse_{kind}_{part}"] = _finite(stats.nrmse)
+                entry[f"fit_percent_{kind}_{part}"] = _finite(stats.fit_percent)
+        entry["k_step"] = val.k
+        for key, record in (("billings", "test"), ("billings_training", "training")):
+            tests = val.correlation[record]
+            entry[key] = {t.name: {"n_outside": t.n_outside, "n_lags": t.n_counted,
+                                   "threshold": t.threshold, "p_value": _finite(t.p_value),
+                                   "passed": bool(t.passed)} for t in tests}
+            entry[f"{key}_passed"] = bool(tests.passed)
         ident[name] = entry
     closed = {}
     for name, runs in result.closed_loop.items():
@@ -861,6 +868,14 @@ def summary_dict(result):
                 "solve_ms_p95": _finite(m.solve_ms_p95)}
     return {"identification": ident, "closed_loop": closed, "config": result.config.to_dict(),
             "metadata": result.metadata}
+
+
+def _structure(model):
+    """The structure of a NARX model as a dict (lags, hidden units, training loss)."""
+    return {"n_output_lags": int(model.n_output_lags), "n_input_lags": int(model.n_input_lags),
+            "input_delay": int(model.input_delay),
+            "n_hidden": int(model.hidden_layer_size), "loss": str(model.loss),
+            "dt": float(model.dt_)}
 
 
 def build_report(result):
