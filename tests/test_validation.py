@@ -1,0 +1,559 @@
+"""Tests of cstrctl.validation: correlation tests against loops, their error rates, fit
+statistics and the validation of models that follow the NARX contract."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import signal, stats
+
+import cstrctl.validation as validation
+from cstrctl.data import IdentificationConfig, IODataset, generate_identification_data
+from cstrctl.excitation import random_steps
+from cstrctl.plant import CSTR
+from cstrctl.validation import (
+    CORRELATION_TESTS,
+    CorrelationTestResult,
+    correlation,
+    correlation_tests,
+    fit_statistics,
+    validate_model,
+)
+
+DT = 0.2
+X0 = np.array([30.25, 21.4764])  # steady state at w1 = 1
+
+
+# ------------------------------------------------------------- reference implementations
+def phi_loop(a, b, tau):
+    """sum_t (a(t) - abar)(b(t + tau) - bbar) / sqrt(...), one t at a time."""
+    n = len(a)
+    abar = sum(a) / n
+    bbar = sum(b) / n
+    num = 0.0
+    for t in range(n):
+        if 0 <= t + tau < n:
+            num += (a[t] - abar) * (b[t + tau] - bbar)
+    saa = sum((x - abar) ** 2 for x in a)
+    sbb = sum((x - bbar) ** 2 for x in b)
+    return num / math.sqrt(saa * sbb)
+
+
+def e_eu_loop(e, u, tau):
+    """e(t) against e(t-1-tau) u(t-1-tau), written out as in Billings and Voon (1986)."""
+    n = len(e)
+    p = [e[t] * u[t] for t in range(n)]
+    pbar = sum(p) / n
+    ebar = sum(e) / n
+    num = 0.0
+    for t in range(1 + tau, n):
+        num += (e[t] - ebar) * (p[t - 1 - tau] - pbar)
+    spp = sum((x - pbar) ** 2 for x in p)
+    see = sum((x - ebar) ** 2 for x in e)
+    return num / math.sqrt(spp * see)
+
+
+def reference_tests(e, u, y, max_lag):
+    """All seven tests from the definitions, with Python lists and loops."""
+    e, u, y = list(e), list(u), list(y)
+    u2 = [x * x for x in u]
+    e2 = [x * x for x in e]
+    ye = [a * b for a, b in zip(y, e, strict=True)]
+    two = range(-max_lag, max_lag + 1)
+    one = range(0, max_lag + 1)
+    return {
+        "ee": [phi_loop(e, e, t) for t in one],
+        "ue": [phi_loop(u, e, t) for t in two],
+        "e_eu": [e_eu_loop(e, u, t) for t in one],
+        "u2_e": [phi_loop(u2, e, t) for t in two],
+        "u2_e2": [phi_loop(u2, e2, t) for t in two],
+        "ye_e2": [phi_loop(ye, e2, t) for t in two],
+        "ye_u2": [phi_loop(ye, u2, t) for t in two],
+    }
+
+
+# ---------------------------------------------------------------- stand-in models
+class LinearARX:
+    """A least-squares ARX model following the NARX contract (a stand-in for NARXModel).
+
+    y(t) = c + sum_i a_i y(t-i) + sum_j b_j u(t-nk-j), i = 1..na, j = 1..nb.
+    """
+
+    def __init__(self, n_output_lags=2, n_input_lags=2, input_delay=0):
+        self.n_output_lags = n_output_lags
+        self.n_input_lags = n_input_lags
+        self.input_delay = input_delay
+
+    def fit(self, u, y, dt):
+        u, y = np.ravel(u), np.ravel(y)
+        na, nb, nk = self.n_output_lags, self.n_input_lags, self.input_delay
+        m = max(na, nb + nk)
+        n = y.size
+        cols = [y[m - i:n - i] for i in range(1, na + 1)]
+        cols += [u[m - nk - j:n - nk - j] for j in range(1, nb + 1)]
+        X = np.column_stack([*cols, np.ones(n - m)])
+        theta, *_ = np.linalg.lstsq(X, y[m:], rcond=None)
+        self.a_, self.b_, self.c_ = theta[:na], theta[na:na + nb], theta[-1]
+        self.max_lag_, self.dt_ = m, float(dt)
+        return self
+
+    def _next(self, y_lags, u, j):
+        """Prediction of y[j] from y_lags[:, i] = y[j-1-i] and the measured inputs."""
+        nk = self.input_delay
+        out = self.c_ + y_lags @ self.a_
+        for i, b in enumerate(self.b_):
+            out = out + b * u[j - 1 - nk - i]
+        return out
+
+    def predict_k_step(self, u, y, k):
+        u, y = np.ravel(u).astype(float), np.ravel(y).astype(float)
+        na, m = self.n_output_lags, self.max_lag_
+        yhat = y.copy()
+        first = m + k - 1
+        if y.size <= first:
+            return yhat
+        s0 = np.arange(first, y.size) - k + 1  # first predicted sample of each window
+        buf = np.empty((s0.size, na + k))
+        for i in range(na):
+            buf[:, i] = y[s0 - na + i]
+        for step in range(k):
+            y_lags = buf[:, na + step - 1::-1][:, :na]  # y[j-1], y[j-2], ...
+            buf[:, na + step] = self._next(y_lags, u, s0 + step)
+        yhat[first:] = buf[:, -1]
+        return yhat
+
+    def predict_one_step(self, u, y):
+        return self.predict_k_step(u, y, 1)
+
+    def simulate(self, u, y_init):
+        u = np.ravel(u).astype(float)
+        na, m = self.n_output_lags, self.max_lag_
+        yhat = np.empty(u.size)
+        yhat[:m] = y_init
+        for t in range(m, u.size):
+            yhat[t] = self._next(yhat[t - na:t][::-1], u, t)
+        return yhat
+
+
+class OracleModel:
+    """The true plant's noise-free output as 'prediction' (residual = measurement noise)."""
+
+    def __init__(self, y_true, dt=DT, max_lag=2):
+        self.y_true = np.ravel(y_true)
+        self.dt_ = dt
+        self.max_lag_ = max_lag
+
+    def _out(self, y, start):
+        yhat = self.y_true.copy()
+        yhat[:start] = np.ravel(y)[:start]
+        return yhat
+
+    def predict_one_step(self, u, y):
+        return self._out(y, self.max_lag_)
+
+    def predict_k_step(self, u, y, k):
+        return self._out(y, self.max_lag_ + k - 1)
+
+    def simulate(self, u, y_init):
+        yhat = self.y_true.copy()
+        yhat[:self.max_lag_] = y_init
+        return yhat
+
+
+def simulate_batch(U, *, substeps=4, process_noise=0.0, rng=None):
+    """The CSTR for a batch of input records (rows), fixed-step RK4 with 4 substeps per
+    sample (1e-9 from CSTR.simulate, checked below): y[:, k] = Cb(k dt)."""
+    plant = CSTR()
+    n_rec, n = U.shape
+    x = np.tile(X0, (n_rec, 1))
+    Y = np.empty((n_rec, n))
+    h = DT / substeps
+    for k in range(n):
+        Y[:, k] = x[:, 1]
+        u = U[:, k]
+        for _ in range(substeps):
+            k1 = plant.rhs(0, x, u)
+            k2 = plant.rhs(0, x + 0.5 * h * k1, u)
+            k3 = plant.rhs(0, x + 0.5 * h * k2, u)
+            k4 = plant.rhs(0, x + h * k3, u)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if process_noise:
+            x[:, 1] += process_noise * rng.standard_normal(n_rec)
+    return Y
+
+
+@pytest.fixture(scope="module")
+def standard_record():
+    return generate_identification_data(IdentificationConfig(n_samples=2000, seed=1))
+
+
+# ------------------------------------------------------------ fast == obviously correct
+@pytest.mark.parametrize("fft", [False, True])
+def test_correlation_matches_loop(fft, monkeypatch):
+    if fft:
+        monkeypatch.setattr(validation, "_FFT_MIN_LAGS", 1)
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 4, 200)
+    b = 0.3 * np.roll(a, 3) + rng.standard_normal(200) + 5.0
+    lags = np.arange(-30, 31)
+    fast = correlation(a, b, lags)
+    slow = [phi_loop(list(a), list(b), int(t)) for t in lags]
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
+    assert correlation(a, a, [0])[0] == pytest.approx(1.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("fft", [False, True])
+def test_all_tests_match_loops(fft, monkeypatch):
+    if fft:
+        monkeypatch.setattr(validation, "_FFT_MIN_LAGS", 1)
+    rng = np.random.default_rng(1)
+    n, max_lag = 300, 25
+    u = random_steps(n, DT, hold_min=0.4, hold_max=2.0, rng=rng)
+    # residuals with some structure, so the values are not all near zero
+    e = 0.01 * rng.standard_normal(n) + 0.004 * (u - 2.0) ** 2 * np.roll(u, 1)
+    y = 21.0 + 0.2 * signal.lfilter([0.1], [1, -0.9], u - 2.0) + e
+    result = correlation_tests(e, u, y=y, max_lag=max_lag)
+    ref = reference_tests(e, u, y, max_lag)
+    assert result.names == CORRELATION_TESTS
+    for name in CORRELATION_TESTS:
+        np.testing.assert_allclose(result[name].values, ref[name], rtol=0, atol=1e-12,
+                                   err_msg=name)
+    assert result["ee"].values[0] == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_array_equal(result["ee"].lags, np.arange(0, 26))
+    np.testing.assert_array_equal(result["e_eu"].lags, np.arange(0, 26))
+    np.testing.assert_array_equal(result["ue"].lags, np.arange(-25, 26))
+
+
+def test_band_counts_and_exclusions():
+    rng = np.random.default_rng(2)
+    n = 1000
+    result = correlation_tests(rng.standard_normal(n), rng.uniform(0, 4, n),
+                               y=20 + rng.standard_normal(n), confidence=0.99)
+    assert result.z == pytest.approx(2.5758293, abs=1e-6)
+    assert result.band == pytest.approx(2.5758293 / math.sqrt(n), abs=1e-9)
+    for t in result:
+        out = t.counted & (np.abs(t.values) > t.band)
+        np.testing.assert_array_equal(t.lags_outside, t.lags[out])
+        assert t.passed == (t.n_outside <= t.threshold) == (t.p_value > result.alpha)
+    # lag 0 of phi_ee (= 1) and of phi_(ye)'e2' is shown but never counted
+    assert not result["ee"].counted[0] and result["ee"].n_counted == 25
+    assert not result["ye_e2"].counted[25] and result["ye_e2"].n_counted == 50
+    assert 0 not in result["ee"].lags_outside
+
+
+def test_binomial_threshold_is_the_binomial_quantile():
+    rng = np.random.default_rng(3)
+    result = correlation_tests(rng.standard_normal(500), rng.standard_normal(500),
+                               alpha=0.01)
+    t = result["ee"]
+    assert t.null == "binomial"
+    assert t.threshold == stats.binom.ppf(0.99, 25, 0.05)
+    assert t.p_value == pytest.approx(stats.binom.sf(t.n_outside - 1, 25, 0.05))
+
+
+# ------------------------------------------------------------------ error rates
+def _null_trials(n_inputs, n_per_input, n, seed):
+    """Correlation tests of white Gaussian residuals independent of a coloured input.
+
+    Each input record (random steps held 1-4 s) is used with `n_per_input` independent
+    residual records: the tests' rates hold conditionally on the input, and the
+    Monte-Carlo null of the input's tests is then computed once per input.
+    """
+    rng = np.random.default_rng(seed)
+    results = []
+    for _ in range(n_inputs):
+        u = random_steps(n, DT, hold_min=1.0, hold_max=4.0, rng=rng)
+        yhat = 21.0 + signal.lfilter([0.05], [1, -0.95], u - 2.0)  # any function of u
+        for _ in range(n_per_input):
+            e = 0.01 * rng.standard_normal(n)
+            results.append(correlation_tests(e, u, y=yhat + e))
+    return results
+
+
+@pytest.fixture(scope="module")
+def null_results():
+    return _null_trials(100, 3, 1000, seed=10)
+
+
+def test_per_lag_exceedance_rate_is_nominal(null_results):
+    """Each test's per-lag rate is 5 %, within 4 standard errors over the trials."""
+    n = null_results[0].n_samples
+    z = null_results[0].z
+    for name in CORRELATION_TESTS:
+        t0 = null_results[0][name]
+        taus = np.abs(t0.lags[t0.counted])
+        # the sum over N - |tau| pairs has variance (N - |tau|) / N**2: exact expectation
+        expected = np.mean(2 * stats.norm.sf(z * np.sqrt(n / (n - taus))))
+        rates = np.array([r[name].n_outside / r[name].n_counted for r in null_results])
+        se = rates.std(ddof=1) / math.sqrt(rates.size)  # valid for correlated lags too
+        assert abs(rates.mean() - expected) <= 4 * se + 1e-3, (name, rates.mean(), se)
+        assert 0.04 < expected <= 0.05
+
+
+def test_verdict_false_rejection_rate_at_most_alpha(null_results):
+    n_trials = len(null_results)
+    # reject 'rate <= alpha' only if the count is beyond the 99.9 % binomial quantile
+    limit = stats.binom.ppf(0.999, n_trials, 0.05)
+    for name in CORRELATION_TESTS:
+        rejections = sum(not r[name].passed for r in null_results)
+        assert rejections <= limit, (name, rejections, limit)
+    overall = sum(not r.passed for r in null_results)
+    assert overall <= limit
+
+
+def test_plain_binomial_verdict_would_be_wrong_for_coloured_inputs(null_results):
+    """Why phi_ue uses the correlated null: neighbouring lags leave the band together."""
+    q = stats.binom.ppf(0.95, 51, 0.05)
+    naive = np.mean([r["ue"].n_outside > q for r in null_results])
+    assert null_results[0]["ue"].null == "correlated"
+    assert null_results[0]["ue"].threshold > q
+    assert naive > 0.09  # measured 0.17 over 4000 trials (benchmarks/bench_validation.py)
+
+
+# ------------------------------------------------------ adequate and inadequate models
+def test_adequate_model_passes(standard_record):
+    """The true plant output with white measurement noise: residual = noise."""
+    rng = np.random.default_rng(20)
+    y_true = standard_record.y[:, 0]
+    u = standard_record.u[:, 0]
+    passed = []
+    for _ in range(40):
+        noise = 0.01 * rng.standard_normal(y_true.size)
+        passed.append(correlation_tests(noise, u, y=y_true + noise).passed)
+    # family-wise level 0.05: at least 95 % should pass; allow the binomial 0.1 % tail
+    assert sum(passed) >= stats.binom.ppf(0.001, 40, 0.95)
+
+
+def test_validate_model_on_the_oracle(standard_record):
+    rng = np.random.default_rng(21)
+    noisy = standard_record.with_noise(0.01, rng)
+    model = OracleModel(standard_record.y[:, 0])
+    result = validate_model(model, {"training": noisy}, k=7)
+    assert result.correlation["training"].passed
+    for kind in ("one_step", "k_step", "free_run"):
+        s = result.statistics("training", kind)
+        assert s.rmse == pytest.approx(0.01, rel=0.1)
+        assert s.r2 > 0.999
+    p = result.predictions["training"]["k_step"]
+    assert p.t[0] == pytest.approx((2 + 7 - 1) * DT)
+    assert p.y.size == 2000 - 8
+
+
+def test_rk4_batch_matches_plant_simulate():
+    u = random_steps(300, DT, hold_min=0.2, hold_max=2.0, rng=0)
+    x = CSTR().simulate(X0, u, DT)
+    np.testing.assert_allclose(simulate_batch(u[None, :])[0], x[:300, 1], atol=1e-7)
+
+
+@pytest.fixture(scope="module")
+def arx_trials():
+    """Linear ARX (na = nb = 2) fits of the nonlinear plant on fast random steps.
+
+    Excitation: levels uniform in [0, 4] held 0.2-2 s (1-10 samples). The plant is slow
+    (time constants 18-55 s) against Ts = 0.2 s, so between switches the one-step map is
+    nearly linear; the ARX's fixed input gain misses the state-dependent gain
+    (Cb1 - Cb)/h only when the input moves. The residual's nonlinear part lives at the
+    switches, so the tests' power grows with their number: MATLAB's 5-20 s holds, or
+    1-4 s, leave too few in 2000 samples (1-4 s: about 1/3 of trials rejected).
+    """
+    rng = np.random.default_rng(30)
+    n_trials, n = 20, 2000
+    U = np.array([random_steps(n, DT, hold_min=0.2, hold_max=2.0, rng=rng)
+                  for _ in range(n_trials)])
+    Y = simulate_batch(U)
+    results = []
+    for u, y in zip(U, Y, strict=True):
+        model = LinearARX().fit(u, y, DT)
+        e = y - model.predict_one_step(u, y)
+        m = model.max_lag_
+        results.append(correlation_tests(e[m:], u[m:], y=y[m:]))
+    return results
+
+
+def test_linear_arx_fails_a_nonlinear_test(arx_trials):
+    failed = [any(not r[n].passed for n in ("e_eu", "u2_e", "u2_e2")) for r in arx_trials]
+    assert np.mean(failed) >= 0.9  # measured: 20/20 here (see benchmarks/bench_validation.py)
+
+
+def test_arx_stand_in_follows_the_contract():
+    rng = np.random.default_rng(31)
+    u = rng.uniform(0, 4, 300)
+    y = np.zeros(300)
+    for t in range(2, 300):
+        y[t] = 1.2 * y[t - 1] - 0.35 * y[t - 2] + 0.2 * u[t - 1] + 0.1 * u[t - 2]
+    model = LinearARX().fit(u, y, DT)
+    np.testing.assert_allclose(model.predict_one_step(u, y), y, atol=1e-9)
+    np.testing.assert_allclose(model.predict_k_step(u, y, 5), y, atol=1e-9)
+    np.testing.assert_allclose(model.simulate(u, y[:2]), y, atol=1e-8)
+    result = validate_model(model, IODataset(u=u, y=y + 1e-3 * rng.standard_normal(300),
+                                             dt=DT))
+    assert result.datasets == ("data",)
+
+
+# ---------------------------------------------------------------- fit statistics
+def test_fit_statistics_against_formulas():
+    rng = np.random.default_rng(40)
+    y = rng.standard_normal(500) + 3.0
+    yhat = y + 0.3 * rng.standard_normal(500) + 0.05
+    s = fit_statistics(y, yhat)
+    err = y - yhat
+    assert s.rmse == pytest.approx(np.sqrt(np.mean(err**2)), rel=1e-12)
+    assert s.nrmse == pytest.approx(s.rmse / np.std(y), rel=1e-12)
+    fit = 100 * (1 - np.linalg.norm(err) / np.linalg.norm(y - y.mean()))
+    assert s.fit_percent == pytest.approx(fit, rel=1e-12)
+    assert s.r2 == pytest.approx(1 - np.sum(err**2) / np.sum((y - y.mean()) ** 2), rel=1e-12)
+    assert s.r2 == pytest.approx(1 - s.nrmse**2, rel=1e-12)
+    assert s.max_error == pytest.approx(np.abs(err).max())
+    assert s.mean_error == pytest.approx(err.mean())
+    perfect = fit_statistics(y, y)
+    assert (perfect.rmse, perfect.fit_percent, perfect.r2) == (0.0, 100.0, 1.0)
+    mean_only = fit_statistics(y, np.full_like(y, y.mean()))
+    assert mean_only.nrmse == pytest.approx(1.0) and mean_only.fit_percent == pytest.approx(0)
+
+
+def test_validation_of_train_and_test_records():
+    rng = np.random.default_rng(41)
+    u_all = random_steps(1600, DT, hold_min=0.2, hold_max=2.0, rng=rng)
+    y_all = simulate_batch(u_all[None, :])[0] + 1e-3 * rng.standard_normal(1600)
+    train = IODataset(u=u_all[:1200], y=y_all[:1200], dt=DT)
+    test = IODataset(u=u_all[1200:], y=y_all[1200:], dt=DT)
+    model = LinearARX().fit(train.u, train.y, DT)
+    result = validate_model(model, {"training": train, "test": test}, k=7)
+    assert result.datasets == ("training", "test")
+    one = result.statistics("test", "one_step")
+    k7 = result.statistics("test", "k_step")
+    free = result.statistics("test", "free_run")
+    assert one.rmse < k7.rmse  # errors accumulate with the horizon
+    assert one.n_samples == 400 - 2 and k7.n_samples == 400 - 8
+    assert free.n_samples == 400 - 2
+    d = json.loads(json.dumps(result.to_dict()))
+    assert d["statistics"]["test"]["k_step"]["rmse"] == pytest.approx(k7.rmse)
+    text = result.summary()
+    assert "7-step-ahead" in text and "free-run" in text and "phi_e(eu)" in text
+
+
+def test_round_trip_and_summary():
+    rng = np.random.default_rng(42)
+    result = correlation_tests(rng.standard_normal(400), rng.uniform(0, 4, 400),
+                               y=rng.standard_normal(400), max_lag=10)
+    back = CorrelationTestResult.from_dict(json.loads(json.dumps(result.to_dict())))
+    assert back.names == result.names and back.passed == result.passed
+    for a, b in zip(back, result, strict=True):
+        np.testing.assert_array_equal(a.values, b.values)
+        np.testing.assert_array_equal(a.lags_outside, b.lags_outside)
+        assert (a.threshold, a.p_value, a.passed) == (b.threshold, b.p_value, b.passed)
+    assert "phi_u2'e2" in result.summary() and "overall" in result.summary()
+    with pytest.raises(KeyError, match="no correlation test"):
+        result["nope"]
+
+
+def test_plots_are_labelled(standard_record):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(43)
+    result = validate_model(OracleModel(standard_record.y[:, 0]),
+                            {"training": standard_record.with_noise(0.01, rng),
+                             "test": standard_record.with_noise(0.01, rng)})
+    fig = result.plot_correlations("test")
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(axes) == 7
+    assert all(ax.get_xlabel() and ax.get_ylabel() and ax.get_title() for ax in axes)
+    plt.close(fig)
+    for kind in ("one_step", "k_step", "free_run"):
+        fig = result.plot(kind)
+        assert len(fig.axes) == 4
+        assert all(ax.get_ylabel() for ax in fig.axes)
+        assert fig.axes[0].get_legend() is not None
+        plt.close(fig)
+
+
+# -------------------------------------------------------------------- bad inputs
+_RNG = np.random.default_rng(50)
+_E = _RNG.standard_normal(200)
+_U = _RNG.uniform(0, 4, 200)
+_NAN = _E.copy()
+_NAN[7] = np.nan
+
+
+@pytest.mark.parametrize("args, kwargs, exc, match", [
+    ((_E, _U[:150]), {}, ValueError, r"`u` must have the same length as `residuals`"),
+    ((_E, _U), {"y": _U[:10]}, ValueError, r"`y` must have the same length"),
+    ((_E[:50], _U[:50]), {}, ValueError, r"at least 4 \(max_lag \+ 1\) = 104 samples"),
+    ((_E, _U), {"max_lag": 60}, ValueError, r"at least .* = 244 samples"),
+    ((_NAN, _U), {}, ValueError, r"`residuals` must be finite"),
+    ((_E, np.where(_U > 3, np.inf, _U)), {}, ValueError, r"`u` must be finite"),
+    ((np.zeros(200), _U), {}, ValueError, r"`residuals` must not be constant"),
+    ((_E, np.full(200, 2.0)), {}, ValueError, r"`u` must not be constant"),
+    ((_E, np.where(_U > 2, 1.0, -1.0)), {}, ValueError, r"`u\*\*2` must not be constant"),
+    ((_E, _U), {"y": np.ones(200)}, ValueError, r"`y` must not be constant"),
+    ((_E, _U), {"y": 1 / _E}, ValueError, r"`y \* residuals` must not be constant"),
+    ((_E, _U), {"max_lag": 2.5}, TypeError, r"`max_lag` must be an integer"),
+    ((_E, _U), {"max_lag": 0}, ValueError, r"`max_lag` must be an integer >= 1"),
+    ((_E, _U), {"confidence": 1.0}, ValueError, r"`confidence` must lie strictly"),
+    ((_E, _U), {"alpha": 0}, ValueError, r"`alpha` must lie strictly"),
+    ((_E.reshape(50, 4), _U), {}, ValueError, r"`residuals` must have shape"),
+])
+def test_correlation_tests_errors(args, kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        correlation_tests(*args, **kwargs)
+
+
+@pytest.mark.parametrize("args, exc, match", [
+    ((_E, _U[:20], [0]), ValueError, r"`a` and `b` must have the same length"),
+    ((_E, _U, [0, 200]), ValueError, r"\|tau\| < n_samples = 200"),
+    ((_E, _U, [0.5]), TypeError, r"`lags` must be a 1-D array of integers"),
+    ((_E, np.ones(200), [0]), ValueError, r"`b` must not be constant"),
+])
+def test_correlation_errors(args, exc, match):
+    with pytest.raises(exc, match=match):
+        correlation(*args)
+
+
+@pytest.mark.parametrize("y, yhat, match", [
+    (_E, _E[:-1], r"`yhat` must have the same length as `y`"),
+    (np.ones(10), np.ones(10), r"`y` must not be constant"),
+    (_E, _NAN, r"`yhat` must be finite"),
+    ([1.0], [1.0], r"at least 2 samples"),
+])
+def test_fit_statistics_errors(y, yhat, match):
+    with pytest.raises(ValueError, match=match):
+        fit_statistics(y, yhat)
+
+
+class _Diverging(OracleModel):
+    def simulate(self, u, y_init):
+        out = super().simulate(u, y_init)
+        out[100:] = np.inf
+        return out
+
+
+class _WrongShape(OracleModel):
+    def predict_one_step(self, u, y):
+        return super().predict_one_step(u, y)[:-1]
+
+
+def test_validate_model_errors(standard_record):
+    y = standard_record.y[:, 0]
+    with pytest.raises(TypeError, match=r"NARX contract .* lacks predict_k_step, simulate"):
+        validate_model(type("M", (), {"max_lag_": 2, "predict_one_step": None})(),
+                       standard_record)
+    with pytest.raises(TypeError, match=r"must be an IODataset"):
+        validate_model(OracleModel(y), {"training": np.zeros(10)})
+    with pytest.raises(ValueError, match=r"empty mapping"):
+        validate_model(OracleModel(y), {})
+    with pytest.raises(ValueError, match=r"dt = 0.3 s\) must equal the model's dt_"):
+        validate_model(OracleModel(y), IODataset(u=standard_record.u,
+                                                 y=standard_record.y, dt=0.3))
+    with pytest.raises(ValueError, match=r"longer than max_lag_ \+ k - 1 = 8"):
+        validate_model(OracleModel(y[:8]), IODataset(u=standard_record.u[:8],
+                                                     y=standard_record.y[:8], dt=DT))
+    with pytest.raises(ValueError, match=r"free run diverged"):
+        validate_model(_Diverging(y), standard_record.with_noise(0.01, 0))
+    with pytest.raises(ValueError, match=r"predict_one_step must return shape"):
+        validate_model(_WrongShape(y), standard_record.with_noise(0.01, 0))
+    with pytest.raises(ValueError, match=r"`k` must be an integer >= 1"):
+        validate_model(OracleModel(y), standard_record, k=0)
