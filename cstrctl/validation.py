@@ -662,10 +662,11 @@ class FitStatistics:
     n_samples: int
 
     def to_dict(self):
-        """JSON-serialisable dict."""
-        return {"rmse": self.rmse, "nrmse": self.nrmse, "fit_percent": self.fit_percent,
-                "r2": self.r2, "max_error": self.max_error, "mean_error": self.mean_error,
-                "n_samples": self.n_samples}
+        """JSON-serialisable dict; the infinite errors of a diverged prediction as None."""
+        d = {"rmse": self.rmse, "nrmse": self.nrmse, "fit_percent": self.fit_percent,
+             "r2": self.r2, "max_error": self.max_error, "mean_error": self.mean_error}
+        d = {k: v if math.isfinite(v) else None for k, v in d.items()}
+        return {**d, "n_samples": self.n_samples}
 
     def summary(self):
         """One line: RMSE, NRMSE, FIT %, R2 and max error."""
@@ -753,6 +754,11 @@ class Prediction:
         return self.y - self.yhat
 
     @property
+    def diverged(self) -> bool:
+        """Whether the prediction left the finite numbers (its statistics are infinite)."""
+        return not math.isfinite(self.statistics.rmse)
+
+    @property
     def description(self) -> str:
         """E.g. ``'7-step-ahead'``."""
         return _KIND_TEXT[self.kind].format(k=self.k)
@@ -799,6 +805,10 @@ class ValidationResult:
         for name, preds in self.predictions.items():
             for p in preds.values():
                 s = p.statistics
+                if p.diverged:
+                    lines.append(f"{name:<12}{p.description:<22}  diverged (NaN, inf or "
+                                 f"overflow), N = {s.n_samples}")
+                    continue
                 lines.append(f"{name:<12}{p.description:<22}{s.rmse:>10.4g}{s.nrmse:>9.4f}"
                              f"{s.fit_percent:>8.2f}{s.r2:>9.5f}{s.max_error:>10.4g}"
                              f"{s.mean_error:>11.3g}{s.n_samples:>7}")
@@ -924,10 +934,19 @@ def _predict(model, kind, k, u, y, m):
     yhat = np.asarray(yhat, dtype=float)
     if yhat.shape != y.shape:
         raise ValueError(f"model.{what} must return shape {y.shape}; got {yhat.shape}.")
-    if not np.all(np.isfinite(yhat[start:])):
-        raise ValueError(f"model.{what} returned NaN or inf predictions"
-                         + (" (the free run diverged)." if kind == "free_run" else "."))
+    if kind == "one_step" and not np.all(np.isfinite(yhat[start:])):
+        raise ValueError(f"model.{what} returned NaN or inf predictions.")
     return yhat, start
+
+
+def _statistics(y, yhat):
+    """:func:`fit_statistics`, or infinite errors when a prediction diverged."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.all(np.isfinite(yhat)) and np.all(np.isfinite((y - yhat) ** 2)):
+            return fit_statistics(y, yhat)
+    inf = math.inf
+    return FitStatistics(rmse=inf, nrmse=inf, fit_percent=-inf, r2=-inf, max_error=inf,
+                         mean_error=math.nan, n_samples=int(y.size))
 
 
 def validate_model(model, datasets, *, k=7, max_lag=25, confidence=0.95, alpha=0.05):
@@ -959,7 +978,10 @@ def validate_model(model, datasets, *, k=7, max_lag=25, confidence=0.95, alpha=0
     TypeError
         If `model` lacks part of the contract or a record is not a dataset.
     ValueError
-        If a record is too short, at another sample time, or a prediction is not finite.
+        If a record is too short or at another sample time, or a one-step prediction is
+        not finite. A k-step or free-run prediction that diverges (NaN, inf or overflow)
+        is a result, not an error: its statistics are infinite
+        (:attr:`Prediction.diverged`).
 
     Notes
     -----
@@ -999,7 +1021,7 @@ def validate_model(model, datasets, *, k=7, max_lag=25, confidence=0.95, alpha=0
             t, y, yhat = np.concatenate(ts), np.concatenate(ys), np.concatenate(yhats)
             per_kind[kind] = Prediction(
                 kind=kind, k={"one_step": 1, "k_step": k, "free_run": None}[kind], t=t, y=y,
-                yhat=yhat, statistics=fit_statistics(y, yhat))
+                yhat=yhat, statistics=_statistics(y, yhat))
             if kind == "one_step":
                 correlation[name] = correlation_tests(
                     y - yhat, np.concatenate(us), y=y, max_lag=max_lag,

@@ -427,7 +427,7 @@ def test_validation_of_train_and_test_records():
     assert one.rmse < k7.rmse  # errors accumulate with the horizon
     assert one.n_samples == 400 - 2 and k7.n_samples == 400 - 8
     assert free.n_samples == 400 - 2
-    d = json.loads(json.dumps(result.to_dict()))
+    d = json.loads(json.dumps(result.to_dict(), allow_nan=False))
     assert d["statistics"]["test"]["k_step"]["rmse"] == pytest.approx(k7.rmse)
     text = result.summary()
     assert "7-step-ahead" in text and "free-run" in text and "phi_e(eu)" in text
@@ -437,7 +437,8 @@ def test_round_trip_and_summary():
     rng = np.random.default_rng(42)
     result = correlation_tests(rng.standard_normal(400), rng.uniform(0, 4, 400),
                                y=rng.standard_normal(400), max_lag=10)
-    back = CorrelationTestResult.from_dict(json.loads(json.dumps(result.to_dict())))
+    back = CorrelationTestResult.from_dict(
+        json.loads(json.dumps(result.to_dict(), allow_nan=False)))
     assert back.names == result.names and back.passed == result.passed
     for a, b in zip(back, result, strict=True):
         np.testing.assert_array_equal(a.values, b.values)
@@ -531,9 +532,27 @@ class _Diverging(OracleModel):
         return out
 
 
+class _NaNOneStep(OracleModel):
+    def predict_one_step(self, u, y):
+        out = super().predict_one_step(u, y)
+        out[50] = np.nan
+        return out
+
+
 class _WrongShape(OracleModel):
     def predict_one_step(self, u, y):
         return super().predict_one_step(u, y)[:-1]
+
+
+def test_diverging_free_run_is_reported_not_raised(standard_record):
+    result = validate_model(_Diverging(standard_record.y[:, 0]),
+                            standard_record.with_noise(0.01, 0))
+    free = result.predictions["data"]["free_run"]
+    assert free.diverged and free.statistics.rmse == math.inf
+    assert not result.predictions["data"]["one_step"].diverged
+    assert "diverged" in result.summary()
+    d = json.loads(json.dumps(result.to_dict(), allow_nan=False))
+    assert d["statistics"]["data"]["free_run"]["rmse"] is None
 
 
 def test_validate_model_errors(standard_record):
@@ -551,8 +570,8 @@ def test_validate_model_errors(standard_record):
     with pytest.raises(ValueError, match=r"longer than max_lag_ \+ k - 1 = 8"):
         validate_model(OracleModel(y[:8]), IODataset(u=standard_record.u[:8],
                                                      y=standard_record.y[:8], dt=DT))
-    with pytest.raises(ValueError, match=r"free run diverged"):
-        validate_model(_Diverging(y), standard_record.with_noise(0.01, 0))
+    with pytest.raises(ValueError, match=r"predict_one_step returned NaN or inf"):
+        validate_model(_NaNOneStep(y), standard_record)
     with pytest.raises(ValueError, match=r"predict_one_step must return shape"):
         validate_model(_WrongShape(y), standard_record.with_noise(0.01, 0))
     with pytest.raises(ValueError, match=r"`k` must be an integer >= 1"):
