@@ -85,6 +85,170 @@ def _add_notebooks_parser(subparsers):
     p.set_defaults(func=_cmd_notebooks)
 
 
+CONTROLLER_NAMES = ("nnmpc", "lmpc", "pi", "nmpc", "open-loop")
+
+
+def _narx_model(path, progress):
+    """The NNMPC's model: loaded from `path`, else fitted on the standard training record."""
+    from cstrctl.narx import NARXModel
+
+    if path is not None:
+        return NARXModel.load(path)
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+
+    from cstrctl.data import IdentificationConfig, generate_identification_data
+
+    if progress:
+        print("fitting the paper's NARX model on 8000 samples (seed 0; --model skips this)",
+              file=sys.stderr)
+    train, _ = generate_identification_data(IdentificationConfig(n_samples=8000,
+                                                                 seed=0)).split()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return NARXModel(random_state=0).fit(train)
+
+
+def _factories_for(name, plant, model_path, methods, progress):
+    """``{label: factory}`` for one controller name (nnmpc and nmpc: one per method)."""
+    from cstrctl.controllers import OpenLoop, PIController
+
+    if name == "pi":
+        return {"PI (SIMC, tau_c=2 s)": lambda: PIController.simc(plant)}
+    if name == "open-loop":
+        return {"open loop": OpenLoop}
+    if name == "lmpc":
+        from cstrctl.controllers.lmpc import LinearMPC
+
+        return {"linear MPC": lambda: LinearMPC(plant)}
+    if name == "nmpc":
+        from cstrctl.controllers.nmpc import IdealNMPC, NMPCConfig
+
+        return {f"ideal NMPC ({m})": (lambda m=m: IdealNMPC(plant, NMPCConfig(method=m)))
+                for m in methods}
+    from cstrctl.controllers.nnmpc import NNMPC, NNMPCConfig
+
+    model = _narx_model(model_path, progress)
+    return {f"NNMPC ({m})": (lambda m=m: NNMPC(model, NNMPCConfig(method=m)))
+            for m in methods}
+
+
+def _controller_factories(names, plant, model_path, methods, progress):
+    """``{label: factory}`` for the named controllers, skipping modules not yet there."""
+
+    factories = {}
+    for name in names:
+        try:
+            factories.update(_factories_for(name, plant, model_path, methods, progress))
+        except ImportError as exc:  # a controller module that is not there yet
+            print(f"skipping {name}: {exc}", file=sys.stderr)
+    return factories
+
+
+def _cmd_control(args):
+    from cstrctl.plant import CSTR
+    from cstrctl.simulation import run_closed_loop, scenario
+
+    sc = scenario(args.scenario, seed=args.seed)
+    plant = CSTR()
+    methods = [args.method]
+    factories = _controller_factories([args.controller], plant, args.model, methods,
+                                      sys.stderr.isatty())
+    if not factories:
+        return 1
+    (factory,) = factories.values()
+    result = run_closed_loop(plant, factory(), sc)
+    print(result.summary())
+    if args.save:
+        result.save(args.save)
+        print(f"wrote {args.save}")
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        result.plot().savefig(args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _add_control_parser(subparsers):
+    p = subparsers.add_parser("control", help="one controller on one closed-loop scenario; "
+                                              "prints the metrics")
+    p.add_argument("--scenario", default="steps",
+                   choices=["matlab-demo", "steps", "disturbance", "near-peak"],
+                   help="scenario (steps)")
+    p.add_argument("--controller", default="nnmpc", choices=CONTROLLER_NAMES,
+                   help="controller (nnmpc)")
+    p.add_argument("--model", metavar="MODEL.npz",
+                   help="NARX model for nnmpc (NARXModel.save); fitted (about 10 s) if omitted")
+    p.add_argument("--method", default="L-BFGS-B",
+                   choices=["L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab"],
+                   help="optimiser of nnmpc and nmpc (L-BFGS-B)")
+    p.add_argument("--seed", type=int, default=0, help="scenario seed (0)")
+    p.add_argument("--save", metavar="FILE.npz", help="save the closed-loop record")
+    p.add_argument("--plot", metavar="FILE.png", help="save the figure (png, pdf, svg)")
+    p.set_defaults(func=_cmd_control)
+
+
+def _cmd_bench(args):
+    import json
+
+    from cstrctl.controllers._cost import METHODS
+    from cstrctl.plant import CSTR
+    from cstrctl.simulation import run_closed_loop, scenario
+
+    plant = CSTR()
+    progress = sys.stderr.isatty()
+    factories = _controller_factories(args.controllers, plant, args.model, METHODS,
+                                      progress)
+    columns = ("iae", "ise", "tv_u", "max_overshoot", "max_settling_time", "n_unsettled",
+               "max_abs_offset", "time_on_bound", "n_failed", "solve_ms_median",
+               "solve_ms_p95")
+    header = ("scenario", "controller", "IAE", "ISE", "TV(u)", "overshoot %", "settling s",
+              "unsettled", "max|offset|", "on bound s", "failed", "ms median", "ms p95")
+    rows, out = [], {}
+    for sc_name in args.scenarios:
+        sc = scenario(sc_name)
+        out[sc_name] = {}
+        for label, factory in factories.items():
+            if progress:
+                print(f"{sc_name}: {label}", file=sys.stderr)
+            metrics = run_closed_loop(plant, factory(), sc).metrics()
+            out[sc_name][label] = metrics.to_dict()
+            rows.append((sc_name, label, *(getattr(metrics, c) for c in columns)))
+    widths = [max(len(header[0]), *(len(r[0]) for r in rows)),
+              max(len(header[1]), *(len(r[1]) for r in rows))]
+    lines = [f"{header[0]:<{widths[0]}}  {header[1]:<{widths[1]}}  "
+             + "  ".join(f"{h:>11}" for h in header[2:])]
+    for row in rows:
+        cells = [f"{v:>11d}" if isinstance(v, int) else f"{v:>11.4g}" for v in row[2:]]
+        lines.append(f"{row[0]:<{widths[0]}}  {row[1]:<{widths[1]}}  " + "  ".join(cells))
+    print("\n".join(lines))
+    if args.json:
+        from cstrctl.workflow import run_metadata
+
+        with open(args.json, "w") as f:
+            json.dump({"metadata": run_metadata(), "metrics": out}, f, indent=2)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _add_bench_parser(subparsers):
+    p = subparsers.add_parser(
+        "bench", help="every controller (and every MPC method): per-step solve time and "
+                      "closed-loop metrics")
+    p.add_argument("--scenarios", nargs="+", default=["steps"],
+                   choices=["matlab-demo", "steps", "disturbance", "near-peak"],
+                   help="scenarios (steps)")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLER_NAMES),
+                   choices=CONTROLLER_NAMES, help="controllers (all)")
+    p.add_argument("--model", metavar="MODEL.npz",
+                   help="NARX model for nnmpc; fitted (about 10 s) if omitted")
+    p.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+    p.set_defaults(func=_cmd_bench)
+
+
 def build_parser():
     """The argument parser with every subcommand."""
     from cstrctl import __version__
@@ -97,6 +261,8 @@ def build_parser():
     _add_data_parser(subparsers)
     _add_run_parser(subparsers)
     _add_notebooks_parser(subparsers)
+    _add_control_parser(subparsers)
+    _add_bench_parser(subparsers)
     return parser
 
 
