@@ -16,6 +16,7 @@ Private module: the public configuration classes are re-exported by the controll
 from __future__ import annotations
 
 import abc
+import contextlib
 import math
 import numbers
 from dataclasses import dataclass
@@ -25,10 +26,33 @@ import numpy as np
 from cstrctl._validate import check_finite_positive, check_int
 from cstrctl.controllers.base import Controller, StepInfo
 
-__all__ = ["METHODS", "MPCConfig", "MPCSolution", "box_qp"]
+__all__ = ["METHODS", "HorizonCost", "MPCConfig", "MPCSolution", "PredictiveController",
+           "RecedingHorizonMixin", "box_qp"]
 
 #: Optimisation methods of the nonlinear MPCs (NNMPC and ideal NMPC).
 METHODS = ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab")
+
+_THREADPOOLS = []
+
+
+def single_threaded_blas():
+    """A context limiting BLAS to one thread (no-op without threadpoolctl).
+
+    SciPy's L-BFGS-B calls LAPACK on its tiny matrices; a multi-threaded OpenBLAS on a busy
+    machine then spends milliseconds synchronising threads per call (measured: 24 ms
+    instead of 0.4 ms per solve on two loaded cores). Limiting costs about 20 us.
+    """
+    if not _THREADPOOLS:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+            _THREADPOOLS.append(None)
+        else:
+            _THREADPOOLS.append(ThreadpoolController())
+    controller = _THREADPOOLS[0]
+    if controller is None:  # pragma: no cover
+        return contextlib.nullcontext()
+    return controller.limit(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -266,7 +290,43 @@ def box_qp(H, g, lb, ub, x0=None, max_iter=50):
     return x
 
 
-class PredictiveController(Controller):
+class RecedingHorizonMixin:
+    """What every MPC shares: the reference preview and the shifted-plan fallback."""
+
+    _preview = None
+    _plan = None
+
+    def set_preview(self, r_future):
+        """Give the reference over the next step's horizon, ``r(k+1), ..., r(k+N2)``.
+
+        Used once, by the next :meth:`step` (reference preview, off unless called).
+
+        Parameters
+        ----------
+        r_future : array_like, shape (N2,)
+            Future setpoints.
+        """
+        r_future = np.asarray(r_future, dtype=float)
+        if r_future.shape != (self.config.N2,) or not np.all(np.isfinite(r_future)):
+            raise ValueError(f"`r_future` must be a finite array of shape "
+                             f"({self.config.N2},); got shape {r_future.shape}.")
+        self._preview = r_future
+
+    def _take_reference(self, r):
+        if self._preview is not None:
+            r_ref, self._preview = self._preview, None
+            return r_ref
+        return r
+
+    def _fallback(self):
+        """The next move of the shifted last plan (the last input when there is none)."""
+        if self._plan is None:
+            return self.u_last
+        self._plan = np.concatenate([self._plan[1:], self._plan[-1:]])
+        return float(self._plan[0])
+
+
+class PredictiveController(RecedingHorizonMixin, Controller):
     """Base of the nonlinear MPCs: one prediction hook, every optimisation method.
 
     Subclasses set up their prediction state in :meth:`_compute` and implement
@@ -290,23 +350,6 @@ class PredictiveController(Controller):
         self._preview = None
         self._cache_v = None
         self._cache_pred = None
-
-    # ---------------------------------------------------------------- public
-    def set_preview(self, r_future):
-        """Give the reference over the next step's horizon, ``r(k+1), ..., r(k+N2)``.
-
-        Used once, by the next :meth:`step` (reference preview, off unless called).
-
-        Parameters
-        ----------
-        r_future : array_like, shape (N2,)
-            Future setpoints.
-        """
-        r_future = np.asarray(r_future, dtype=float)
-        if r_future.shape != (self.config.N2,) or not np.all(np.isfinite(r_future)):
-            raise ValueError(f"`r_future` must be a finite array of shape "
-                             f"({self.config.N2},); got shape {r_future.shape}.")
-        self._preview = r_future
 
     # --------------------------------------------------------------- helpers
     @abc.abstractmethod
@@ -340,13 +383,6 @@ class PredictiveController(Controller):
             v0 = np.concatenate([self._plan[1:], self._plan[-1:]])
         return np.clip(v0, lb, ub)
 
-    def _fallback(self):
-        """The next move of the shifted last plan (the last input when there is none)."""
-        if self._plan is None:
-            return self.u_last
-        self._plan = np.concatenate([self._plan[1:], self._plan[-1:]])
-        return float(self._plan[0])
-
     def _solve(self, r, u_prev):
         """Minimise the cost from the warm start; returns an :class:`MPCSolution`."""
         self._cache_v = None
@@ -355,7 +391,8 @@ class PredictiveController(Controller):
         lb, ub = self._box(u_prev)
         v0 = self._warm_start(u_prev, lb, ub)
         solver = getattr(self, "_solve_" + self.method.replace("-", "_").lower())
-        v, success, status, message, nit = solver(v0, r_track, u_prev, lb, ub)
+        with single_threaded_blas():
+            v, success, status, message, nit = solver(v0, r_track, u_prev, lb, ub)
         v = np.clip(v, lb, ub)
         yhat, _ = self._predict_cached(v)
         J = cost.cost(v, yhat, r_track, u_prev)
@@ -412,7 +449,8 @@ class PredictiveController(Controller):
             return cost.residual_jacobian(self._predict_cached(v)[1])
 
         res = least_squares(fun, v0, jac=jac, bounds=(lb, ub), method="trf",
-                            ftol=self.tol ** 2, xtol=self.tol, gtol=self.tol ** 2,
+                            ftol=max(self.tol ** 2, 1e-15), xtol=self.tol,
+                            gtol=max(self.tol ** 2, 1e-15),
                             max_nfev=self.max_iter)
         # status 0 = evaluation limit; > 0 converged
         return res.x, res.status > 0, 0 if res.status > 0 else 1, str(res.message), res.nfev
@@ -499,9 +537,3 @@ class PredictiveController(Controller):
         return StepInfo(success=solution.success, status=solution.status,
                         message=solution.message, cost=solution.cost,
                         iterations=solution.iterations)
-
-    def _take_reference(self, r):
-        if self._preview is not None:
-            r_ref, self._preview = self._preview, None
-            return r_ref
-        return r

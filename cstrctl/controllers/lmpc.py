@@ -1,0 +1,271 @@
+"""Linear MPC baseline: the plant linearised at one operating point, solved by OSQP.
+
+The cost, horizons and bounds are those of the NNMPC (see :class:`MPCConfig`). The problem
+is posed once in cvxpy with Parameters (disciplined parametrized programming), and each
+sample only the parameter values change before OSQP re-solves with a warm start. A
+steady-state Kalman filter estimates the state and a constant output disturbance from the
+Cb measurement alone, which makes the controller offset-free.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from cstrctl._validate import as_float_array, check_finite_positive, check_int
+from cstrctl.controllers._cost import HorizonCost, MPCConfig, MPCSolution, RecedingHorizonMixin
+from cstrctl.controllers.base import Controller, StepInfo
+from cstrctl.plant import CSTR
+
+__all__ = ["LinearMPC", "LinearMPCConfig"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class LinearMPCConfig(MPCConfig):
+    """Settings of :class:`LinearMPC` (the fields of :class:`MPCConfig` plus these).
+
+    Parameters
+    ----------
+    operating_input : float, default=1.0
+        Input ``w1`` of the steady state the plant is linearised at (the upper branch
+        where there are several).
+    state_noise : float, default=1e-4
+        Process-noise variance of each plant state in the Kalman filter.
+    disturbance_noise : float, default=1e-2
+        Variance of the random-walk output disturbance; larger tracks model error faster.
+    measurement_noise : float, default=1e-3
+        Variance of the Cb measurement noise.
+    eps_abs, eps_rel : float, default=1e-6
+        OSQP tolerances.
+    max_iter : int, default=10000
+        OSQP iteration limit.
+    """
+
+    operating_input: float = 1.0
+    state_noise: float = 1e-4
+    disturbance_noise: float = 1e-2
+    measurement_noise: float = 1e-3
+    eps_abs: float = 1e-6
+    eps_rel: float = 1e-6
+    max_iter: int = 10000
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_finite_positive("operating_input", self.operating_input, allow_zero=True)
+        for name in ("state_noise", "disturbance_noise", "measurement_noise", "eps_abs",
+                     "eps_rel"):
+            check_finite_positive(name, getattr(self, name))
+        check_int("max_iter", self.max_iter, minimum=1)
+
+
+class LinearMPC(RecedingHorizonMixin, Controller):
+    """MPC on the ZOH-discretised linearisation of the plant, with a Kalman filter.
+
+    Parameters
+    ----------
+    plant : CSTR, optional
+        The plant to linearise; the default CSTR if omitted.
+    config : LinearMPCConfig, optional
+        Horizons, weights, bounds, operating point, filter and solver settings.
+
+    Attributes
+    ----------
+    x_op : ndarray, shape (2,)
+        Operating state ``[h, Cb]``.
+    u_op : float
+        Operating input.
+    A, B, C : ndarray
+        Discrete model of the deviations: ``dx+ = A dx + B du``, ``dy = C dx``.
+    gain : ndarray, shape (3,)
+        Kalman filter gain on the innovation, for ``[dh, dCb, d]``.
+    problem : cvxpy.Problem
+        The parametrized problem (built once).
+
+    Notes
+    -----
+    With ``dx`` the state deviation and ``d`` the output disturbance, the predictions are
+    ``yhat(k+i) = Cb_op + d + C A^i dx + sum_j C A^(i-1-j) B (u(k+j) - u_op)``, affine in the
+    free moves: a quadratic program in ``Nu`` variables whose parameters are the free
+    response, the reference and the last input. The filter runs on the model augmented
+    with ``d(k+1) = d(k)``; its gain comes from the discrete Riccati equation
+    (``control.dlqe``) and is applied in the filtered ("current estimate") form
+    ``P C^T (C P C^T + R)^-1``.
+
+    Examples
+    --------
+    >>> ctrl = LinearMPC()
+    >>> ctrl.reset(y0=21.4764, u0=1.0)
+    >>> u = ctrl.step(21.4764, 20.0)
+    >>> 0.0 <= u < 1.0
+    True
+    """
+
+    name = "linear MPC"
+
+    def __init__(self, plant=None, config=None):
+        import control
+        import cvxpy as cp
+
+        plant = CSTR() if plant is None else plant
+        if not isinstance(plant, CSTR):
+            raise TypeError(f"`plant` must be a CSTR; got {type(plant).__name__}.")
+        config = LinearMPCConfig() if config is None else config
+        if not isinstance(config, LinearMPCConfig):
+            raise TypeError(f"`config` must be a LinearMPCConfig; got "
+                            f"{type(config).__name__}.")
+        super().__init__(dt=config.dt, u_min=config.u_min, u_max=config.u_max,
+                         strict=config.strict)
+        self.plant = plant
+        self.config = config
+        c = config
+        op = plant.steady_states(c.operating_input)[0]
+        self.x_op = op.x
+        self.u_op = float(c.operating_input)
+        self.y_op = float(op.Cb)
+        sysd = plant.linearize_discrete(op.x, self.u_op, c.dt)
+        A, B, C = (np.asarray(m, dtype=float) for m in (sysd.A, sysd.B, sysd.C))
+        self.A, self.B, self.C = A, B[:, 0], C[0]
+
+        # prediction matrices over the horizon
+        n2 = c.N2
+        Phi = np.empty((n2, 2))
+        impulse = np.empty(n2)
+        Ai = np.eye(2)
+        for i in range(n2):
+            impulse[i] = self.C @ Ai @ self.B          # C A^i B
+            Ai = A @ Ai
+            Phi[i] = self.C @ Ai                        # C A^(i+1)
+        Gam = np.zeros((n2, n2))
+        for i in range(n2):
+            Gam[i, :i + 1] = impulse[i::-1]
+        self._Phi = Phi
+        self._Gam = Gam
+        self._cost = cost = HorizonCost(c)
+        G = (Gam @ cost.M)[cost.sel]
+        self._G = G
+        self._free_const = -self.u_op * Gam.sum(axis=1)   # inputs at zero deviation
+
+        # Kalman filter on [dx; d]
+        Aa = np.block([[A, np.zeros((2, 1))], [np.zeros((1, 2)), np.ones((1, 1))]])
+        Ca = np.concatenate([self.C, [1.0]])[None, :]
+        Q = np.diag([c.state_noise, c.state_noise, c.disturbance_noise])
+        R = np.array([[c.measurement_noise]])
+        _, P, _ = control.dlqe(Aa, np.eye(3), Ca, Q, R)
+        P = np.asarray(P, dtype=float)
+        self.gain = (P @ Ca.T / (Ca @ P @ Ca.T + R))[:, 0]
+
+        # the parametrized QP, built once
+        v = cp.Variable(c.Nu, name="u")
+        self._p_free = cp.Parameter(cost.n_track, name="free_response")
+        self._p_r = cp.Parameter(cost.n_track, name="r")
+        self._p_uprev = cp.Parameter(name="u_prev")
+        moves = cost.D @ v - cost.e1 * self._p_uprev
+        objective = cp.sum_squares(self._p_r - self._p_free - G @ v) \
+            + c.rho * cp.sum_squares(moves)
+        constraints = [v >= c.u_min, v <= c.u_max]
+        if c.du_max is not None:
+            constraints.append(cp.abs(moves) <= c.du_max)
+        self.problem = cp.Problem(cp.Minimize(objective), constraints)
+        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - guards the formulation
+            raise RuntimeError("the linear MPC problem is not DPP; it would be "
+                               "re-canonicalised every step.")
+        self._v = v
+        self._solver_error = cp.error.SolverError
+        self._solver_options = {"solver": cp.OSQP, "warm_start": True,
+                                "eps_abs": c.eps_abs, "eps_rel": c.eps_rel,
+                                "max_iter": c.max_iter}
+        self._dx = np.zeros(2)
+        self._d = 0.0
+        self._plan = None
+        # the first solve compiles the parameter map (tens of ms): do it now, not in a step
+        self._solve(self._dx, 0.0, self.y_op, self.u_op, warm=None)
+
+    def __repr__(self):
+        return f"LinearMPC(config={self.config!r})"
+
+    @property
+    def state_estimate(self):
+        """The filtered state estimate ``[h, Cb]`` (absolute)."""
+        return self.x_op + self._dx
+
+    @property
+    def disturbance_estimate(self):
+        """The estimated output disturbance ``d``."""
+        return self._d
+
+    def _reset(self, y0, u0, x0):
+        # start at the model's steady state for u0, the disturbance explaining y0
+        self._dx = np.linalg.solve(np.eye(2) - self.A, self.B * (u0 - self.u_op))
+        self._d = y0 - self.y_op - self.C @ self._dx
+        self._plan = None
+        self._preview = None
+
+    def plan(self, x, u_prev, r, d=0.0):
+        """Solve the QP from the state `x` with output disturbance `d` (filter untouched).
+
+        Parameters
+        ----------
+        x : array_like, shape (2,)
+            State estimate ``[h, Cb]`` (absolute).
+        u_prev : float
+            The last applied input.
+        r : float or array_like, shape (N2,)
+            Setpoint (held) or its preview ``r(k+1), ..., r(k+N2)``.
+        d : float, default=0.0
+            Output disturbance.
+
+        Returns
+        -------
+        MPCSolution
+        """
+        x = as_float_array("x", x, shape=(2,))
+        return self._solve(x - self.x_op, float(d), r, float(u_prev), warm=None)
+
+    def _solve(self, dx, d, r, u_prev, warm):
+        cost = self._cost
+        free_full = self.y_op + d + self._Phi @ dx + self._free_const
+        self._p_free.value = free_full[cost.sel]
+        self._p_r.value = cost.reference(r)
+        self._p_uprev.value = u_prev
+        if warm is not None:
+            self._v.value = warm
+        try:
+            with warnings.catch_warnings():
+                # an inaccurate solve is reported as a failed step, not as a warning
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(**self._solver_options)
+            status = self.problem.status
+            v = self._v.value
+        except self._solver_error as exc:
+            status, v = f"solver error ({exc})", None
+        if status != "optimal" or v is None:
+            return MPCSolution(u=np.full(self.config.Nu, np.nan), y=np.full(self.config.N2,
+                               np.nan), cost=float("nan"), success=False, status=1,
+                               message=f"OSQP status: {status}")
+        # OSQP meets the bounds to its tolerance only
+        v = np.clip(np.asarray(v, dtype=float), self.config.u_min, self.config.u_max)
+        y = free_full + self._Gam @ (cost.M @ v)
+        stats = self.problem.solver_stats
+        return MPCSolution(u=v, y=y, cost=float(self.problem.value), success=True, status=0,
+                           message=status, iterations=int(stats.num_iters or 0))
+
+    def _compute(self, y_measured, r, x):
+        innovation = y_measured - (self.y_op + self.C @ self._dx + self._d)
+        self._dx = self._dx + self.gain[:2] * innovation
+        self._d = self._d + self.gain[2] * innovation
+        warm = None
+        if self._plan is not None:
+            warm = np.concatenate([self._plan[1:], self._plan[-1:]])
+        solution = self._solve(self._dx, self._d, self._take_reference(r), self.u_last, warm)
+        info = StepInfo(success=solution.success, status=solution.status,
+                        message=solution.message, cost=solution.cost,
+                        iterations=solution.iterations)
+        if solution.success:
+            self._plan = solution.u
+            return float(solution.u[0]), info
+        return None, info
+
+    def _commit(self, u):
+        self._dx = self.A @ self._dx + self.B * (u - self.u_op)

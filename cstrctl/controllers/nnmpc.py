@@ -1,0 +1,262 @@
+"""Neural-network model predictive control (NNMPC) with a NARX prediction model.
+
+The controller sees only the measured output and its own past inputs. Each sample it
+minimises the cost of DESIGN.md section 2.4 (see :class:`MPCConfig`) over ``Nu`` free
+moves, with the model predicting recursively from the measured past outputs
+(``predict_horizon`` of the NARX contract, which also returns the analytic Jacobian of
+the predictions with respect to the planned inputs).
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from cstrctl._validate import as_float_array, check_finite_positive, check_int
+from cstrctl.controllers._cost import METHODS, MPCConfig, PredictiveController
+
+__all__ = ["BIAS_CORRECTIONS", "NNMPC", "NNMPCConfig"]
+
+_LAGS = ("n_output_lags", "n_input_lags", "input_delay")
+
+#: Output-bias corrections of the NNMPC.
+BIAS_CORRECTIONS = ("none", "one-step", "parallel")
+
+
+@dataclass(frozen=True, kw_only=True)
+class NNMPCConfig(MPCConfig):
+    """Settings of :class:`NNMPC` (the fields of :class:`MPCConfig` plus these).
+
+    Parameters
+    ----------
+    method : str, default='L-BFGS-B'
+        The optimiser:
+
+        - ``'L-BFGS-B'``: bounded quasi-Newton (``scipy.optimize.minimize``), analytic
+          gradient.
+        - ``'SLSQP'``: sequential quadratic programming (``scipy.optimize.minimize``); the
+          only method that enforces ``du_max`` on every planned move (the others enforce
+          it on the applied first move).
+        - ``'trf'``: bounded trust-region least squares (``scipy.optimize.least_squares``)
+          on the residual vector, analytic Jacobian.
+        - ``'gauss-newton'``: bounded Levenberg-Marquardt written for the few moves of a
+          plan (as in Norgaard's NNCTRL), each step a small box-constrained QP; no SciPy
+          call overhead.
+        - ``'matlab'``: MATLAB's toolbox optimiser: BFGS from the identity inverse Hessian,
+          backtracking line search with the controls clipped to the bounds,
+          ``matlab_iterations`` iterations per sample.
+    max_iter : int, default=50
+        Iteration limit (for ``'trf'``: evaluation limit).
+    tol : float, default=1e-6
+        Tolerance on the moves (its square on the cost).
+    bias_correction : {'none', 'one-step', 'parallel'}, default='none'
+        Output-bias (disturbance) correction, a constant ``d`` added to every prediction:
+
+        - ``'none'``: predictions start from the measured outputs (MATLAB's toolbox).
+        - ``'one-step'``: ``d = y(k) - yhat(k | k-1)``, the measured output minus the
+          model's one-step prediction of it made at the last sample; predictions still
+          start from the measured outputs. It removes a constant one-step error but not
+          an error that grows along the recursion, so some offset can remain.
+        - ``'parallel'``: internal-model control: the model runs in free run beside the
+          plant on the applied inputs, predictions start from the model's own outputs,
+          and ``d = y(k) - y_model(k)``. Offset-free at any steady state the model
+          reaches, whatever its gain error; needs a model that is stable in free run.
+    matlab_iterations : int, default=2
+        Iterations per sample of the ``'matlab'`` method.
+    matlab_alpha : float, default=1e-3
+        The ``'matlab'`` method stops when the squared change of the plan is below
+        ``matlab_alpha**2``.
+    n_output_lags, n_input_lags, input_delay : int, optional
+        Lags the model must have (checked against the model when given).
+    """
+
+    method: str = "L-BFGS-B"
+    max_iter: int = 50
+    tol: float = 1e-6
+    bias_correction: str = "none"
+    matlab_iterations: int = 2
+    matlab_alpha: float = 1e-3
+    n_output_lags: int | None = None
+    n_input_lags: int | None = None
+    input_delay: int | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.method not in METHODS:
+            raise ValueError(f"`method` must be one of {METHODS}; got {self.method!r}.")
+        check_int("max_iter", self.max_iter, minimum=1)
+        check_finite_positive("tol", self.tol)
+        check_int("matlab_iterations", self.matlab_iterations, minimum=1)
+        check_finite_positive("matlab_alpha", self.matlab_alpha)
+        if self.bias_correction not in BIAS_CORRECTIONS:
+            raise ValueError(f"`bias_correction` must be one of {BIAS_CORRECTIONS}; got "
+                             f"{self.bias_correction!r}.")
+        for name in _LAGS:
+            if getattr(self, name) is not None:
+                check_int(name, getattr(self, name), minimum=0 if name == "input_delay" else 1)
+
+
+def _check_model(model, config):
+    missing = [a for a in ("dt_", *_LAGS, "predict_horizon") if not hasattr(model, a)]
+    if missing:
+        raise TypeError(f"`model` must provide dt_, n_output_lags, n_input_lags, input_delay "
+                        f"and predict_horizon (a fitted NARX model); {type(model).__name__} "
+                        f"lacks {missing}.")
+    lags = {}
+    for name in _LAGS:
+        value = getattr(model, name)
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < (
+                0 if name == "input_delay" else 1):
+            raise ValueError(f"`model.{name}` must be an integer >= "
+                             f"{0 if name == 'input_delay' else 1}; got {value!r}.")
+        expected = getattr(config, name)
+        if expected is not None and expected != value:
+            raise ValueError(f"`model.{name}` must be {expected} (set in the config); "
+                             f"got {value}.")
+        lags[name] = int(value)
+    dt = float(model.dt_)
+    if not np.isclose(dt, config.dt, rtol=1e-9, atol=0.0):
+        raise ValueError(f"`model.dt_` must equal the controller's sample time dt={config.dt}; "
+                         f"got {dt}.")
+    return lags
+
+
+class NNMPC(PredictiveController):
+    """Model predictive control with a NARX model, from the measured output alone.
+
+    Parameters
+    ----------
+    model : NARXModel or compatible
+        A fitted model with ``dt_``, ``n_output_lags``, ``n_input_lags``, ``input_delay``
+        and ``predict_horizon(y_past, u_past, u_future) -> (yhat, dyhat_du)``.
+    config : NNMPCConfig, optional
+        Horizons, weights, bounds and solver; defaults (N1=1, N2=7, Nu=2, rho=0.05,
+        ``0 <= u <= 4``, L-BFGS-B) if omitted.
+
+    Raises
+    ------
+    TypeError
+        If `model` lacks the contract's attributes or `config` is not an NNMPCConfig.
+    ValueError
+        If the model's sample time differs from ``config.dt`` or its lags differ from
+        those the config requires.
+
+    Notes
+    -----
+    The gradient ``dJ/dv = -2 (dyhat/du M)^T (r - yhat) + 2 rho D^T du`` uses the model's
+    analytic prediction Jacobian (a forward recursion through the predictions, as in
+    MATLAB's toolbox); the least-squares methods use the residual Jacobian
+    ``[-dyhat/du M; sqrt(rho) D]``. The solver is warm-started from the last plan shifted by
+    one sample; a failed step applies the next move of that plan. The history of past
+    outputs and inputs starts at ``y0`` and ``u0`` (a steady state) on :meth:`reset`.
+
+    References
+    ----------
+    M. Norgaard, O. Ravn, N. K. Poulsen, L. K. Hansen, *Neural Networks for Modelling and
+    Control of Dynamic Systems*, Springer, 2000 (NNCTRL toolbox).
+    """
+
+    name = "NNMPC"
+
+    def __init__(self, model, config=None):
+        config = NNMPCConfig() if config is None else config
+        if not isinstance(config, NNMPCConfig):
+            raise TypeError(f"`config` must be an NNMPCConfig; got {type(config).__name__}.")
+        lags = _check_model(model, config)
+        super().__init__(config, config.method, max_iter=config.max_iter, tol=config.tol,
+                         matlab_iterations=config.matlab_iterations,
+                         matlab_alpha=config.matlab_alpha)
+        self.model = model
+        self._na = lags["n_output_lags"]
+        self._nu_hist = lags["n_input_lags"] + lags["input_delay"]
+        self._y_past = None     # measured outputs, most recent last
+        self._y_model = None    # the model's own outputs ('parallel' correction)
+        self._u_past = None
+        self._bias = 0.0
+        self._y_next = None     # one-step prediction of the next measurement
+
+    def __repr__(self):
+        return f"NNMPC(model={type(self.model).__name__}, config={self.config!r})"
+
+    @property
+    def bias(self):
+        """The current output-bias estimate ``d`` (0 unless ``bias_correction``)."""
+        return self._bias
+
+    def _reset(self, y0, u0, x0):
+        self._y_past = np.full(self._na, y0)
+        self._y_model = np.full(self._na, y0)
+        self._u_past = np.full(self._nu_hist, u0)
+        self._plan = None
+        self._preview = None
+        self._bias = 0.0
+        self._y_next = None
+
+    def _predict(self, u_full):
+        y_start = self._y_model if self.config.bias_correction == "parallel" else self._y_past
+        yhat, dy = self.model.predict_horizon(y_start, self._u_past, u_full)
+        if self._bias:
+            yhat = yhat + self._bias
+        return yhat, dy
+
+    def plan(self, y_past, u_past, r):
+        """Solve the receding-horizon problem from given histories (controller state kept).
+
+        Parameters
+        ----------
+        y_past : array_like, shape (n,)
+            Measured outputs, most recent last (``y(k)``), ``n >= n_output_lags``.
+        u_past : array_like, shape (m,)
+            Past inputs, most recent last (``u(k-1)``, also the reference of the first
+            move), ``m >= n_input_lags + input_delay``.
+        r : float or array_like, shape (N2,)
+            Setpoint (held) or its preview ``r(k+1), ..., r(k+N2)``.
+
+        Returns
+        -------
+        MPCSolution
+        """
+        y_past = as_float_array("y_past", y_past, shape=(None,))
+        u_past = as_float_array("u_past", u_past, shape=(None,))
+        if y_past.size < self._na or u_past.size < max(self._nu_hist, 1):
+            raise ValueError(f"`y_past` and `u_past` need at least {self._na} and "
+                             f"{max(self._nu_hist, 1)} samples; got {y_past.size} and "
+                             f"{u_past.size}.")
+        saved = (self._y_past, self._y_model, self._u_past, self._plan, self._bias)
+        self._y_past = self._y_model = y_past
+        self._u_past, self._plan, self._bias = u_past, None, 0.0
+        try:
+            return self._solve(r, float(u_past[-1]))
+        finally:
+            self._y_past, self._y_model, self._u_past, self._plan, self._bias = saved
+
+    def _compute(self, y_measured, r, x):
+        mode = self.config.bias_correction
+        if mode == "one-step" and self._y_next is not None:
+            self._bias = y_measured - self._y_next
+        elif mode == "parallel":
+            self._bias = y_measured - self._y_model[-1]
+        _push(self._y_past, y_measured)
+        solution = self._solve(self._take_reference(r), self.u_last)
+        if solution.success:
+            self._plan = solution.u
+        return float(solution.u[0]), self._info(solution)
+
+    def _commit(self, u):
+        mode = self.config.bias_correction
+        if mode != "none":
+            # one-step prediction of the next output (measured or model start), no bias
+            y_start = self._y_model if mode == "parallel" else self._y_past
+            yhat, _ = self.model.predict_horizon(y_start, self._u_past, np.array([u]))
+            self._y_next = float(yhat[0])
+            if mode == "parallel":
+                _push(self._y_model, self._y_next)
+        _push(self._u_past, u)
+
+
+def _push(history, value):
+    """Shift a most-recent-last history by one sample and store `value` last."""
+    history[:-1] = history[1:]
+    history[-1] = value
