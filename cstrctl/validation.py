@@ -67,8 +67,8 @@ _TEXT = {
 }
 _NONLINEAR = ("e_eu", "u2_e", "u2_e2", "ye_e2", "ye_u2")
 
-#: From this many lags on, the lagged sums are computed by FFT instead of one dot product
-#: per lag (which is exact and faster for the usual 25-50 lags).
+#: From this many lags on, the lagged sums are computed by FFT instead of one sum of
+#: products per lag (exact, and faster for the usual 25-50 lags).
 _FFT_MIN_LAGS = 500
 #: Draws of the Monte-Carlo null distribution of the number of lags outside the band,
 #: for tests whose lag estimates are correlated under the null hypothesis.
@@ -91,6 +91,12 @@ def _centred(name, x):
     return xc
 
 
+def _dot(a, b):
+    """``sum a * b`` by numpy's own SIMD loop: a threaded BLAS dot of 1e5 elements can be
+    a hundred times slower on a loaded machine (thread contention)."""
+    return float(np.einsum("i,i->", a, b))
+
+
 def _lagged_sums(a, b, lags):
     """``s[i] = sum_t a[t] b[t + lags[i]]`` over the overlap of the two records."""
     n = a.size
@@ -99,12 +105,12 @@ def _lagged_sums(a, b, lags):
         return full[lags + n - 1]
     out = np.empty(lags.size)
     for i, tau in enumerate(lags.tolist()):
-        out[i] = a[:n - tau] @ b[tau:] if tau >= 0 else a[-tau:] @ b[:n + tau]
+        out[i] = _dot(a[:n - tau], b[tau:]) if tau >= 0 else _dot(a[-tau:], b[:n + tau])
     return out
 
 
 def _normalised(ac, bc, lags):
-    return _lagged_sums(ac, bc, lags) / math.sqrt((ac @ ac) * (bc @ bc))
+    return _lagged_sums(ac, bc, lags) / math.sqrt(_dot(ac, ac) * _dot(bc, bc))
 
 
 def _check_level(name, value):
@@ -708,8 +714,8 @@ def fit_statistics(y, yhat):
         raise ValueError(f"`y` must have at least 2 samples; got {y.size}.")
     yc = _centred("y", y)
     err = y - yhat
-    ss_res = float(err @ err)
-    ss_tot = float(yc @ yc)
+    ss_res = _dot(err, err)
+    ss_tot = _dot(yc, yc)
     rmse = math.sqrt(ss_res / y.size)
     ratio = math.sqrt(ss_res / ss_tot)
     return FitStatistics(rmse=rmse, nrmse=ratio, fit_percent=100.0 * (1.0 - ratio),
