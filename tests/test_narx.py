@@ -1,0 +1,364 @@
+"""Tests of cstrctl.narx against truth: finite differences, a known NARX system, two code
+paths that must agree, exact round trips, and every error path."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from sklearn.exceptions import ConvergenceWarning, NotFittedError
+
+from cstrctl import _narx_net
+from cstrctl._narx_rollout import input_features, rollout
+from cstrctl.narx import NARXModel, NARXRegressor, decimate_io, lag_embed, nrmse
+
+pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+
+
+# ----------------------------------------------------------------------------- fixtures
+def _true_system(u, y0=(0.0, 0.0)):
+    """A known NARX-form system y(t+1) = f0(y(t), y(t-1), u(t), u(t-1))."""
+    y = np.zeros(u.size)
+    y[:2] = y0
+    for t in range(1, u.size - 1):
+        y[t + 1] = (0.6 * y[t] + 0.2 * y[t - 1] + 0.5 * np.tanh(u[t] - 0.3 * y[t])
+                    + 0.1 * u[t - 1])
+    return y
+
+
+def _steps(n, seed, hold=8):
+    rng = np.random.default_rng(seed)
+    return np.repeat(rng.uniform(-1.5, 1.5, n // hold + 1), hold)[:n]
+
+
+@pytest.fixture(scope="module")
+def record():
+    u = _steps(600, 0)
+    return u, _true_system(u)
+
+
+@pytest.fixture(scope="module")
+def fitted(record):
+    u, y = record
+    return NARXModel(hidden_layer_size=4, random_state=0, max_nfev=60).fit(u, y, dt=0.5)
+
+
+# ---------------------------------------------------------------------- lag embedding
+def test_lag_embed_matches_definition():
+    rng = np.random.default_rng(1)
+    u, y = rng.normal(size=20), rng.normal(size=20)
+    na, nb, nk = 3, 2, 1
+    X, target = lag_embed(u, y, n_output_lags=na, n_input_lags=nb, input_delay=nk)
+    m = max(na, nb + nk)
+    rows = [[y[t - 1], y[t - 2], y[t - 3], u[t - 1 - nk], u[t - 2 - nk]]
+            for t in range(m, 20)]
+    np.testing.assert_array_equal(X, rows)
+    np.testing.assert_array_equal(target, y[m:])
+    U = input_features(u, nb, nk)
+    np.testing.assert_array_equal(U[m:], X[:, na:])
+
+
+def test_decimate_io_samples_outputs_and_averages_inputs():
+    u = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 5.0, 9.0])
+    y = np.arange(7.0)
+    um, ym = decimate_io(u, y, 3)
+    np.testing.assert_allclose(um, [1.0, 3.0])
+    np.testing.assert_array_equal(ym, [0.0, 3.0])
+
+
+# ----------------------------------------------------------------- analytic Jacobians
+@pytest.mark.parametrize("activation", ["tanh", "logistic"])
+def test_regressor_jacobians_match_finite_differences(activation):
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(80, 3))
+    y = np.sin(X[:, 0]) + X[:, 1] * X[:, 2]
+    reg = NARXRegressor(3, activation=activation, random_state=0, max_nfev=5).fit(X, y)
+    d_inputs, d_params = reg.jacobian(X[:5])
+    eps = 1e-6
+    for i in range(X.shape[1]):
+        Xp, Xm = X[:5].copy(), X[:5].copy()
+        Xp[:, i] += eps
+        Xm[:, i] -= eps
+        fd = (reg.predict(Xp) - reg.predict(Xm)) / (2 * eps)
+        np.testing.assert_allclose(d_inputs[:, i], fd, rtol=1e-6, atol=1e-8)
+    theta = reg._theta()
+    for j in range(theta.size):
+        tp, tm = theta.copy(), theta.copy()
+        tp[j] += eps
+        tm[j] -= eps
+        reg._set_weights(tp, 3)
+        fp = reg.predict(X[:5])
+        reg._set_weights(tm, 3)
+        fm = reg.predict(X[:5])
+        np.testing.assert_allclose(d_params[:, j], (fp - fm) / (2 * eps), rtol=1e-5,
+                                   atol=1e-7)
+    reg._set_weights(theta, 3)
+
+
+@pytest.mark.parametrize(("structure", "nk"), [
+    ({}, 0),
+    ({"difference_inputs": True, "predict_increment": True}, 0),
+    ({"activation": "logistic"}, 1),
+])
+def test_multistep_sensitivities_match_finite_differences(record, structure, nk):
+    u, y = record
+    model = NARXModel(hidden_layer_size=3, input_delay=nk, random_state=0, max_nfev=5,
+                      **structure).fit(u, y, dt=1.0)
+    net = model._fitted_net()
+    U = input_features(u, model.n_input_lags, nk)
+    starts = np.array([5, 40, 333])
+    _, S = rollout(net, y, U, starts, 6, model.n_output_lags, sensitivities=True)
+    eps = 1e-6
+    for j in range(net.theta.size):
+        tp, tm = net.theta.copy(), net.theta.copy()
+        tp[j] += eps
+        tm[j] -= eps
+        fp, _ = rollout(net.with_theta(tp), y, U, starts, 6, model.n_output_lags)
+        fm, _ = rollout(net.with_theta(tm), y, U, starts, 6, model.n_output_lags)
+        np.testing.assert_allclose(S[:, :, j], (fp - fm) / (2 * eps), rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize(("structure", "nk"), [
+    ({}, 0),
+    ({"difference_inputs": True, "predict_increment": True}, 0),
+    ({"activation": "logistic", "n_input_lags": 3}, 1),
+])
+def test_predict_horizon_matches_simulation_and_finite_differences(record, structure, nk):
+    u, y = record
+    model = NARXModel(hidden_layer_size=3, input_delay=nk, random_state=0, max_nfev=10,
+                      **structure).fit(u, y, dt=1.0)
+    k, N = 100, 7
+    y_past, u_past = y[:k + 1], u[:k]
+    u_future = u[k:k + N] + 0.1
+    yhat, D = model.predict_horizon(y_past, u_past, u_future)
+    # the same predictions by free-run simulation from the same past
+    u_all = np.concatenate([u_past, u_future, [0.0]])  # last entry unused
+    m = model.max_lag_
+    sim = model.simulate(u_all[k + 1 - m:], y_past[-m:])
+    np.testing.assert_allclose(yhat, sim[m:m + N], rtol=1e-12, atol=1e-12)
+    eps = 1e-6
+    for j in range(N):
+        up, um = u_future.copy(), u_future.copy()
+        up[j] += eps
+        um[j] -= eps
+        fd = (model.predict_horizon(y_past, u_past, up)[0]
+              - model.predict_horizon(y_past, u_past, um)[0]) / (2 * eps)
+        np.testing.assert_allclose(D[:, j], fd, rtol=1e-6, atol=1e-9)
+    # causality: y(k+1+i) depends on u(k+j) only for j <= i - nk
+    assert np.all(D[np.triu_indices(N, k=1 - nk)] == 0.0)
+
+
+def test_k_step_paths_agree(fitted, record):
+    u, y = record
+    m = fitted.max_lag_
+    np.testing.assert_array_equal(fitted.predict_k_step(u, y, 1), fitted.predict_one_step(u, y))
+    k = 9
+    yk = fitted.predict_k_step(u, y, k)
+    np.testing.assert_array_equal(yk[:m + k - 1], y[:m + k - 1])
+    for t in (m + k - 1, 200, 599):
+        sim = fitted.simulate(u[t - k - m + 1:t + 1], y[t - k - m + 1:t - k + 1])
+        assert yk[t] == pytest.approx(sim[-1], rel=1e-12)
+    one = fitted.predict_one_step(u, y)
+    X, _ = lag_embed(u, y)
+    np.testing.assert_allclose(one[m:], fitted.regressor_.predict(X), rtol=1e-13)
+
+
+# ------------------------------------------------------------------------ recovery
+def test_recovers_known_narx_system(fitted):
+    u = _steps(400, 7)
+    y = _true_system(u)
+    scores = fitted.score_record(u, y)
+    assert scores["one_step"] < 2e-3
+    assert scores["free_run"] < 1e-2
+    assert scores["k_step"] < 0.05 * scores["persistence_k_step"]
+
+
+def test_multistep_training_lowers_the_multistep_error(record):
+    u, y = record
+    yn = y + np.random.default_rng(3).normal(0, 0.02, y.size)
+    common = {"hidden_layer_size": 2, "random_state": 0, "max_nfev": 30}
+    one = NARXModel(**common).fit(u, yn, dt=1.0)
+    multi = NARXModel(loss="k_step", horizon=10, window_stride=3, multistep_max_nfev=30,
+                      **common).fit(u, yn, dt=1.0)
+    assert multi.optimize_result_.n_iter > 0
+    e_one = one.score_record(u, yn, k=10)["k_step"]
+    e_multi = multi.score_record(u, yn, k=10)["k_step"]
+    assert e_multi < e_one
+
+
+def test_free_run_loss_and_early_stopping(record):
+    u, y = record
+    model = NARXModel(hidden_layer_size=2, random_state=0, max_nfev=20, loss="free_run",
+                      horizon=50, multistep_max_nfev=30, early_stopping=True,
+                      n_iter_no_change=3).fit(u, y, dt=1.0)
+    res = model.optimize_result_
+    assert res.validation_loss.size >= 1
+    assert res.validation_loss[res.best_iter] == pytest.approx(res.validation_loss.min())
+    assert model.n_train_samples_ == 450
+
+
+def test_sample_time_multiple(record):
+    u, y = record
+    model = NARXModel(hidden_layer_size=2, sample_time_multiple=2, random_state=0,
+                      max_nfev=5).fit(u, y, dt=0.5)
+    assert model.dt_ == 1.0
+    assert model.data_dt_ == 0.5
+    assert model.n_train_samples_ == 300
+
+
+# ------------------------------------------------------------ determinism, save/load
+def test_fit_is_deterministic(record):
+    u, y = record
+    a = NARXModel(hidden_layer_size=3, random_state=5, max_nfev=20).fit(u, y, dt=1.0)
+    b = NARXModel(hidden_layer_size=3, random_state=5, max_nfev=20).fit(u, y, dt=1.0)
+    np.testing.assert_array_equal(a.regressor_._theta(), b.regressor_._theta())
+
+
+@pytest.mark.parametrize("structure", [{}, {"difference_inputs": True,
+                                            "predict_increment": True, "input_delay": 1}])
+def test_save_load_round_trip_is_exact(tmp_path, record, structure):
+    u, y = record
+    model = NARXModel(hidden_layer_size=3, random_state=0, max_nfev=10, **structure)
+    model.fit(u, y, dt=0.2)
+    path = tmp_path / "model.npz"
+    model.save(path)
+    loaded = NARXModel.load(path)
+    assert loaded.get_params() == model.get_params()
+    assert (loaded.dt_, loaded.max_lag_) == (model.dt_, model.max_lag_)
+    m = model.max_lag_
+    np.testing.assert_array_equal(loaded.simulate(u, y[:m]), model.simulate(u, y[:m]))
+    np.testing.assert_array_equal(loaded.predict_k_step(u, y, 7), model.predict_k_step(u, y, 7))
+    a = model.predict_horizon(y[:10], u[:9], u[9:16])
+    b = loaded.predict_horizon(y[:10], u[:9], u[9:16])
+    np.testing.assert_array_equal(a[1], b[1])
+
+
+def _foreign_files(tmp_path, fitted):
+    text = tmp_path / "text.npz"
+    text.write_text("not a model")
+    other = tmp_path / "other.npz"
+    np.savez(other, a=np.arange(3))
+    good = tmp_path / "good.npz"
+    fitted.save(good)
+    with np.load(good) as npz:
+        arrays = dict(npz)
+    meta = json.loads(str(arrays["metadata"]))
+    wrong_format = tmp_path / "wrong_format.npz"
+    np.savez(wrong_format, **{**arrays, "metadata": np.array(json.dumps(
+        {**meta, "format": "something.else"}))})
+    wrong_version = tmp_path / "wrong_version.npz"
+    np.savez(wrong_version, **{**arrays, "metadata": np.array(json.dumps(
+        {**meta, "format_version": 99}))})
+    bad_shape = tmp_path / "bad_shape.npz"
+    np.savez(bad_shape, **{**arrays, "theta": arrays["theta"][:-1]})
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[:100])
+    return {"text": text, "other": other, "wrong_format": wrong_format,
+            "wrong_version": wrong_version, "bad_shape": bad_shape, "truncated": truncated,
+            "missing": tmp_path / "missing.npz"}
+
+
+@pytest.mark.parametrize(("which", "match"), [
+    ("text", "not a cstrctl NARX model file"),
+    ("other", "no metadata"),
+    ("wrong_format", "format 'something.else'"),
+    ("wrong_version", "unsupported NARX model format version 99"),
+    ("bad_shape", "corrupt content"),
+    ("truncated", "not a cstrctl NARX model file"),
+    ("missing", "not a cstrctl NARX model file"),
+])
+def test_load_rejects_foreign_files(tmp_path, fitted, which, match):
+    path = _foreign_files(tmp_path, fitted)[which]
+    with pytest.raises(ValueError, match=match):
+        NARXModel.load(path)
+
+
+# --------------------------------------------------------------------- bad inputs
+_u = np.linspace(0, 1, 50)
+_y = np.sin(_u)
+
+
+@pytest.mark.parametrize(("kwargs", "args", "error", "match"), [
+    ({}, (_u[:4], _y[:4]), ValueError, "too few samples"),
+    ({"loss": "k_step", "horizon": 60}, (_u, _y), ValueError, "too few samples"),
+    ({"n_input_lags": 30, "alpha": 0.0}, (_u, _y), ValueError,
+     "at least as many residuals as parameters"),
+    ({}, (np.r_[_u[:-1], np.nan], _y), ValueError, "`u` must be finite"),
+    ({}, (_u, np.r_[np.nan, _y[1:]]), ValueError, "`y` must be finite"),
+    ({}, (_u[:-1], _y), ValueError, "same length"),
+    ({}, (np.ones((50, 2)), _y), ValueError, r"`u` must have shape"),
+    ({"loss": "simulation"}, (_u, _y), ValueError, "`loss` must be one of"),
+    ({"activation": "relu"}, (_u, _y), ValueError, "`activation` must be one of"),
+    ({"n_output_lags": 0}, (_u, _y), ValueError, "`n_output_lags` must be an integer >= 1"),
+    ({"sample_time_multiple": 1.5}, (_u, _y), TypeError, "`sample_time_multiple`"),
+    ({"alpha": -1.0}, (_u, _y), ValueError, "`alpha` must be a finite number >= 0"),
+    ({"difference_inputs": "yes"}, (_u, _y), TypeError, "`difference_inputs` must be a bool"),
+])
+def test_fit_rejects_bad_input(kwargs, args, error, match):
+    with pytest.raises(error, match=match):
+        NARXModel(**{"hidden_layer_size": 2, "max_nfev": 5, **kwargs}).fit(*args, dt=1.0)
+
+
+def test_fit_needs_dt_with_arrays():
+    with pytest.raises(TypeError, match="`dt`"):
+        NARXModel().fit(_u, _y)
+
+
+@pytest.mark.parametrize("call", [
+    lambda m: m.predict_one_step(_u, _y),
+    lambda m: m.predict_k_step(_u, _y, 3),
+    lambda m: m.simulate(_u, _y[:2]),
+    lambda m: m.predict_horizon(_y[:2], _u[:2], _u[:7]),
+    lambda m: m.save("never-written.npz"),
+])
+def test_unfitted_model_raises_not_fitted(call):
+    with pytest.raises(NotFittedError):
+        call(NARXModel())
+
+
+def test_unfitted_regressor_raises_not_fitted():
+    with pytest.raises(NotFittedError):
+        NARXRegressor().predict(np.ones((3, 2)))
+
+
+@pytest.mark.parametrize(("call", "match"), [
+    (lambda m: m.simulate(_u, _y[:3]), r"`y_init` must have shape \(2,\)"),
+    (lambda m: m.predict_k_step(_u, _y, 0), "`k` must be an integer >= 1"),
+    (lambda m: m.predict_one_step(_u[:2], _y[:2]), "longer than max_lag_"),
+    (lambda m: m.predict_one_step(_u, _y[:-1]), "same length"),
+    (lambda m: m.predict_horizon(_y[:1], _u[:2], _u[:7]), "`y_past` must have at least"),
+    (lambda m: m.predict_horizon(_y[:2], _u[:1], _u[:7]), "`u_past` must have at least"),
+])
+def test_prediction_rejects_bad_input(fitted, call, match):
+    with pytest.raises(ValueError, match=match):
+        call(fitted)
+
+
+def test_regressor_warns_when_lm_stops_on_nfev():
+    X = np.random.default_rng(0).normal(size=(60, 2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        with pytest.raises(ConvergenceWarning, match="did not converge"):
+            NARXRegressor(3, max_nfev=2, random_state=0).fit(X, X[:, 0] ** 2)
+
+
+def test_nrmse_of_perfect_prediction_is_zero():
+    assert nrmse(_y, _y) == 0.0
+    assert nrmse([1.0, 2.0, 3.0], [1.0, 2.0, 4.0]) == pytest.approx(
+        np.sqrt(1 / 3) / np.std([1, 2, 3]))
+
+
+# ------------------------------------------------------------- sklearn contract
+@pytest.mark.slow
+def test_regressor_passes_check_estimator():
+    from sklearn.utils.estimator_checks import check_estimator
+
+    results = check_estimator(NARXRegressor(3, random_state=0, max_nfev=30), on_fail=None)
+    failed = [r["check_name"] for r in results if r["status"] == "failed"]
+    assert failed == []
+
+
+def test_network_parameter_count():
+    assert _narx_net.n_params(4, 7) == 43
