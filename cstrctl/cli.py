@@ -249,6 +249,49 @@ def _add_bench_parser(subparsers):
     p.set_defaults(func=_cmd_bench)
 
 
+def _cmd_validate(args):
+    import json
+    from pathlib import Path
+
+    from cstrctl.data import IODataset
+    from cstrctl.narx import NARXModel
+    from cstrctl.validation import validate_model
+
+    model = NARXModel.load(args.model)
+    records = {}
+    for path in args.data:
+        name = Path(path).stem
+        while name in records:
+            name += "'"
+        records[name] = IODataset.load(path)
+    result = validate_model(model, records, k=args.k, max_lag=args.max_lag,
+                            confidence=args.confidence, alpha=args.alpha)
+    print(result.summary())
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"model": str(args.model), "data": list(map(str, args.data)),
+                       **result.to_dict()}, fh, indent=2, allow_nan=False)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _add_validate_parser(subparsers):
+    p = subparsers.add_parser(
+        "validate", help="fit statistics and Billings-Voon correlation tests of a NARX model")
+    p.add_argument("--model", required=True, metavar="MODEL.npz",
+                   help="NARX model written by NARXModel.save")
+    p.add_argument("--data", required=True, nargs="+", metavar="FILE.npz",
+                   help="one or more records written by `cstrctl data` (named by file)")
+    p.add_argument("--k", type=int, default=7, help="k-step-ahead horizon, samples (7)")
+    p.add_argument("--max-lag", type=int, default=25, help="largest correlation lag (25)")
+    p.add_argument("--confidence", type=float, default=0.95,
+                   help="confidence level of the band z/sqrt(N) (0.95)")
+    p.add_argument("--alpha", type=float, default=0.05,
+                   help="level of each test's verdict (0.05)")
+    p.add_argument("--json", metavar="FILE", help="also write statistics and tests as JSON")
+    p.set_defaults(func=_cmd_validate)
+
+
 def build_parser():
     """The argument parser with every subcommand."""
     from cstrctl import __version__
@@ -263,6 +306,7 @@ def build_parser():
     _add_notebooks_parser(subparsers)
     _add_control_parser(subparsers)
     _add_bench_parser(subparsers)
+    _add_validate_parser(subparsers)
     return parser
 
 

@@ -576,3 +576,36 @@ def test_validate_model_errors(standard_record):
         validate_model(_WrongShape(y), standard_record.with_noise(0.01, 0))
     with pytest.raises(ValueError, match=r"`k` must be an integer >= 1"):
         validate_model(OracleModel(y), standard_record, k=0)
+
+
+# ---------------------------------------------------------------------------- CLI
+def test_cli_validate(tmp_path, capsys):
+    import warnings
+
+    from cstrctl.cli import main
+    from cstrctl.narx import NARXModel
+
+    train = generate_identification_data(IdentificationConfig(n_samples=400, seed=5))
+    test = generate_identification_data(IdentificationConfig(n_samples=300, seed=6))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = NARXModel(hidden_layer_size=2, init_max_iter=5, max_nfev=3,
+                          random_state=0).fit(train)
+    model.save(tmp_path / "model.npz")
+    train.save(tmp_path / "train.npz")
+    test.save(tmp_path / "test.npz")
+    out_json = tmp_path / "validation.json"
+    code = main(["validate", "--model", str(tmp_path / "model.npz"), "--data",
+                 str(tmp_path / "train.npz"), str(tmp_path / "test.npz"), "--k", "5",
+                 "--json", str(out_json)])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "5-step-ahead" in out and "phi_u2'e2" in out and "overall" in out
+    d = json.loads(out_json.read_text())
+    assert set(d["statistics"]) == {"train", "test"} and d["k"] == 5
+    assert d["correlation"]["test"]["n_samples"] == 300 - 2
+
+    code = main(["validate", "--model", str(tmp_path / "missing.npz"), "--data",
+                 str(tmp_path / "test.npz")])
+    assert code == 2
+    assert "cstrctl validate: error" in capsys.readouterr().err
