@@ -4,11 +4,19 @@ from importlib.metadata import PackageNotFoundError, version
 
 from cstrctl.plant import CSTR, CSTRParams, SteadyState
 from cstrctl.simulation import ClosedLoopResult, Scenario, run_closed_loop, scenario
+from cstrctl.validation import (
+    CorrelationTestResult,
+    ValidationResult,
+    correlation_tests,
+    fit_statistics,
+    validate_model,
+)
 
 try:
     __version__ = version("cstrctl")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
-__all__ = ["CSTR", "CSTRParams", "ClosedLoopResult", "Scenario", "SteadyState", "__version__",
-           "run_closed_loop", "scenario"]
+__all__ = ["CSTR", "CSTRParams", "ClosedLoopResult", "CorrelationTestResult", "Scenario",
+           "SteadyState", "ValidationResult", "__version__", "correlation_tests",
+           "fit_statistics", "run_closed_loop", "scenario", "validate_model"]

@@ -25,7 +25,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal, stats
 
 from cstrctl._validate import as_float_array, check_int
 
@@ -101,6 +100,8 @@ def _lagged_sums(a, b, lags):
     """``s[i] = sum_t a[t] b[t + lags[i]]`` over the overlap of the two records."""
     n = a.size
     if lags.size >= _FFT_MIN_LAGS:
+        from scipy import signal
+
         full = signal.correlate(b, a, mode="full", method="fft")
         return full[lags + n - 1]
     out = np.empty(lags.size)
@@ -207,6 +208,8 @@ def _correlated_count_sf(rho_key, lags_key, z, n_draws):
 
 def _count_sf(coloured, counted_lags, z, p_lag):
     """Survival function of the null count of lags outside the band, and its kind."""
+    from scipy import stats
+
     n = counted_lags.size
     if coloured is None:
         return stats.binom.sf(np.arange(n + 1) - 1, n, p_lag), "binomial"
@@ -590,6 +593,8 @@ def correlation_tests(residuals, u, *, y=None, max_lag=25, confidence=0.95, alph
     if n < _min_samples(max_lag):
         raise ValueError(f"`residuals` must have at least 4 (max_lag + 1) = "
                          f"{_min_samples(max_lag)} samples for max_lag = {max_lag}; got {n}.")
+
+    from scipy import stats
 
     z = float(stats.norm.ppf(0.5 * (1.0 + confidence)))
     band = z / math.sqrt(n)
