@@ -396,6 +396,27 @@ def generate_identification_data(config=None, *, progress=False):
     return IODataset(u=u, y=y, dt=config.dt, x=x, segment_starts=starts, metadata=metadata)
 
 
+def _simulate_until_exit(plant, x0, u, dt, low, high, chunk=32):
+    """``plant.simulate(x0, u, dt)[:-1]``, cut after the first sample with Cb outside the band.
+
+    Simulates whole constant-input stretches of at least `chunk` samples at a time (doubling
+    `chunk` each time), so a restart costs about as many samples as it keeps instead of the
+    rest of the record; cutting at stretch boundaries keeps the states bit for bit those of
+    one ``simulate`` call.
+    """
+    stretch_starts = np.flatnonzero(np.diff(u)) + 1
+    pieces, start, x_start = [], 0, x0
+    while start < u.size:
+        later = stretch_starts[stretch_starts >= start + chunk]
+        stop = later[0] if later.size else u.size
+        x = plant.simulate(x_start, u[start:stop], dt)
+        pieces.append(x[:-1])
+        if np.any((x[:-1, 1] < low) | (x[:-1, 1] > high)):
+            break
+        start, x_start, chunk = stop, x[-1], 2 * chunk
+    return np.concatenate(pieces)
+
+
 def _limited_record(plant, config, x0, rng, progress):
     """Pieces of record that restart from x0 whenever Cb leaves the output band."""
     from tqdm.auto import tqdm
@@ -416,7 +437,7 @@ def _limited_record(plant, config, x0, rng, progress):
             if pending.size < n - kept:
                 pending = np.concatenate([pending, config.excitation_signal(n, rng)])
             u = pending[: n - kept]
-            x = plant.simulate(x0, u, config.dt)[:-1]
+            x = _simulate_until_exit(plant, x0, u, config.dt, low, high)
             outside = np.flatnonzero((x[:, 1] < low) | (x[:, 1] > high))
             exit_at = outside[0] if outside.size else u.size
             keep = exit_at if not outside.size else max(exit_at - config.n_drop, 0)
