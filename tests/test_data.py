@@ -252,6 +252,24 @@ class TestOutputLimiting:
                 assert not inside[n + config.n_drop]
             pos += n + extra
 
+    def test_restarts_do_not_resimulate_the_whole_rest(self, monkeypatch):
+        # each restart used to simulate the whole remaining record (quadratic: 128 restarts
+        # on 2000 samples simulated ~130 000 samples); now about what is kept and dropped
+        simulated = []
+        real = CSTR.simulate
+
+        def counting(self, x0, u, dt, **kwargs):
+            simulated.append(len(u))
+            return real(self, x0, u, dt, **kwargs)
+
+        monkeypatch.setattr(CSTR, "simulate", counting)
+        ds = generate_identification_data(IdentificationConfig(n_samples=2000, seed=0,
+                                                               output_limits=(21.0, 22.0)))
+        n_restarts = len(ds.segment_starts)
+        assert n_restarts > 50
+        assert ds.n_samples == 2000 and np.all((ds.y >= 21.0) & (ds.y <= 22.0))
+        assert sum(simulated) < 2000 + 100 * n_restarts
+
     def test_no_restart_with_wide_limits(self):
         ds = generate_identification_data(IdentificationConfig(n_samples=1000, seed=1,
                                                                output_limits=(0.0, 25.0)))
