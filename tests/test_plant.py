@@ -322,13 +322,13 @@ class TestSimulate:
 
     def test_one_solver_call_per_constant_stretch(self, plant, monkeypatch):
         calls = []
-        real = plant_module.solve_ivp
+        real = plant_module.odeint
 
-        def counting(*args, **kwargs):
-            calls.append(kwargs.get("t_eval"))
-            return real(*args, **kwargs)
+        def counting(fun, x0, t, *args, **kwargs):
+            calls.append(t[1:])
+            return real(fun, x0, t, *args, **kwargs)
 
-        monkeypatch.setattr(plant_module, "solve_ivp", counting)
+        monkeypatch.setattr(plant_module, "odeint", counting)
         holds = [25, 60, 1, 1, 40, 100]
         levels = [1.0, 3.0, 0.5, 2.0, 2.0 + 1e-9, 0.0]
         u = np.repeat(levels, holds)
