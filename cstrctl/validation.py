@@ -544,6 +544,14 @@ def correlation_tests(residuals, u, *, y=None, max_lag=25, confidence=0.95, alph
     (rounded to 1e-3), from 10 000 Monte-Carlo draws with a fixed seed (reproducible;
     cached per input record).
 
+    *Power.* The more a coloured signal is correlated over the lags, the more lags may
+    lie outside by chance: for MATLAB's random steps held 5-20 s the ``ue``-type tests
+    tolerate about 17 of 51, and a linear ARX of the CSTR is rejected in only 5 % of
+    records. Inputs that switch often (holds 0.2-2 s) give the tests their power; see
+    ``benchmarks/bench_validation.py``. The products ``u**2`` and ``e u`` are formed
+    from the raw input as DESIGN.md defines them; with ``mean(u) = 2`` they largely
+    repeat ``ue`` and ``ee`` (``e u = 2 e + e (u - 2)``).
+
     The overall verdict :attr:`CorrelationTestResult.passed` requires every
     ``p_value > alpha / n_tests`` (Bonferroni), a family-wise level ``alpha``.
 
