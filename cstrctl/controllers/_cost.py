@@ -465,14 +465,15 @@ class PredictiveController(RecedingHorizonMixin, Controller):
         J = float(e @ e)
         lam = 1e-3
         eye = np.eye(v.size)
+        Jac = cost.residual_jacobian(dy)
         for it in range(1, self.max_iter + 1):
-            Jac = cost.residual_jacobian(dy)
             H = Jac.T @ Jac
             g = Jac.T @ e
+            scale = np.trace(H) / v.size + 1e-12
             while True:
-                step = box_qp(H + lam * (np.trace(H) / v.size + 1e-12) * eye, g, lb - v,
-                              ub - v, x0=np.zeros(v.size))
+                step = box_qp(H + lam * scale * eye, g, lb - v, ub - v, x0=np.zeros(v.size))
                 v_new = np.clip(v + step, lb, ub)
+                step = v_new - v
                 yhat_new, dy_new = self._predict_cached(v_new)
                 e_new = cost.residuals(v_new, yhat_new, r_track, u_prev)
                 J_new = float(e_new @ e_new)
@@ -481,10 +482,22 @@ class PredictiveController(RecedingHorizonMixin, Controller):
                 lam *= 10.0
             if J_new > J:
                 return v, True, 0, "no further decrease", it
-            converged = (np.max(np.abs(v_new - v)) <= self.tol
-                         or J - J_new <= self.tol ** 2 * max(1.0, J))
+            # gain ratio: actual over predicted decrease of the Gauss-Newton model
+            predicted = -(2.0 * (g @ step) + step @ H @ step)
+            ratio = (J - J_new) / predicted if predicted > 0 else 0.0
+            if ratio > 0.75:
+                lam = max(lam / 3.0, 1e-9)
+            elif ratio < 0.25:
+                lam *= 2.0
+            J_old = J
             v, e, J, dy = v_new, e_new, J_new, dy_new
-            lam = max(lam / 10.0, 1e-9)
+            # first-order optimality on the box: the projected gradient step vanishes
+            Jac = cost.residual_jacobian(dy)
+            grad = 2.0 * (Jac.T @ e)
+            projected = np.clip(v - grad, lb, ub) - v
+            converged = (np.max(np.abs(step)) <= self.tol
+                         or np.max(np.abs(projected)) <= self.tol * (1.0 + J)
+                         or J_old - J <= self.tol ** 2 * max(1.0, J_old))
             if converged:
                 return v, True, 0, "converged", it
         return v, False, 1, "iteration limit reached", self.max_iter

@@ -87,8 +87,8 @@ class LinearMPC(RecedingHorizonMixin, Controller):
     -----
     With ``dx`` the state deviation and ``d`` the output disturbance, the predictions are
     ``yhat(k+i) = Cb_op + d + C A^i dx + sum_j C A^(i-1-j) B (u(k+j) - u_op)``, affine in the
-    free moves: a quadratic program in ``Nu`` variables whose parameters are the free
-    response, the reference and the last input. The filter runs on the model augmented
+    free moves: a quadratic program in ``Nu`` variables whose parameters are the reference
+    minus the free response, and the last input. The filter runs on the model augmented
     with ``d(k+1) = d(k)``; its gain comes from the discrete Riccati equation
     (``control.dlqe``) and is applied in the filtered ("current estimate") form
     ``P C^T (C P C^T + R)^-1``.
@@ -158,11 +158,12 @@ class LinearMPC(RecedingHorizonMixin, Controller):
 
         # the parametrized QP, built once
         v = cp.Variable(c.Nu, name="u")
-        self._p_free = cp.Parameter(cost.n_track, name="free_response")
-        self._p_r = cp.Parameter(cost.n_track, name="r")
-        self._p_uprev = cp.Parameter(name="u_prev")
-        moves = cost.D @ v - cost.e1 * self._p_uprev
-        objective = cp.sum_squares(self._p_r - self._p_free - G @ v) \
+        # one parameter vector (fewer parameter tensors for cvxpy to apply each step):
+        # [r - free response over the tracked samples; u(k-1)]
+        n = cost.n_track
+        self._param = cp.Parameter(n + 1, name="target_and_u_prev")
+        moves = cost.D @ v - cost.e1 * self._param[n]
+        objective = cp.sum_squares(self._param[:n] - G @ v) \
             + c.rho * cp.sum_squares(moves)
         constraints = [v >= c.u_min, v <= c.u_max]
         if c.du_max is not None:
@@ -226,9 +227,10 @@ class LinearMPC(RecedingHorizonMixin, Controller):
     def _solve(self, dx, d, r, u_prev, warm):
         cost = self._cost
         free_full = self.y_op + d + self._Phi @ dx + self._free_const
-        self._p_free.value = free_full[cost.sel]
-        self._p_r.value = cost.reference(r)
-        self._p_uprev.value = u_prev
+        values = np.empty(cost.n_track + 1)
+        values[:-1] = cost.reference(r) - free_full[cost.sel]
+        values[-1] = u_prev
+        self._param.value = values
         if warm is not None:
             self._v.value = warm
         try:

@@ -25,7 +25,7 @@ class NMPCConfig(MPCConfig):
 
     Parameters
     ----------
-    method : str, default='L-BFGS-B'
+    method : str, default='gauss-newton'
         One of ``'L-BFGS-B'``, ``'SLSQP'``, ``'trf'``, ``'gauss-newton'``, ``'matlab'``
         (see :class:`~cstrctl.controllers.NNMPC`).
     substeps : int, default=4
@@ -36,7 +36,7 @@ class NMPCConfig(MPCConfig):
         Tolerance on the moves (and its square on the cost).
     """
 
-    method: str = "L-BFGS-B"
+    method: str = "gauss-newton"
     substeps: int = 4
     max_iter: int = 100
     tol: float = 1e-7

@@ -31,7 +31,7 @@ class NNMPCConfig(MPCConfig):
 
     Parameters
     ----------
-    method : str, default='L-BFGS-B'
+    method : str, default='gauss-newton'
         The optimiser:
 
         - ``'L-BFGS-B'``: bounded quasi-Newton (``scipy.optimize.minimize``), analytic
@@ -41,9 +41,10 @@ class NNMPCConfig(MPCConfig):
           it on the applied first move).
         - ``'trf'``: bounded trust-region least squares (``scipy.optimize.least_squares``)
           on the residual vector, analytic Jacobian.
-        - ``'gauss-newton'``: bounded Levenberg-Marquardt written for the few moves of a
-          plan (as in Norgaard's NNCTRL), each step a small box-constrained QP; no SciPy
-          call overhead.
+        - ``'gauss-newton'`` (default): bounded Levenberg-Marquardt written for the few
+          moves of a plan (as in Norgaard's NNCTRL), each step a small box-constrained
+          QP, damping adapted by the gain ratio; no SciPy call overhead, so the fastest
+          converged method (same plans as the SciPy methods to their tolerances).
         - ``'matlab'``: MATLAB's toolbox optimiser: BFGS from the identity inverse Hessian,
           backtracking line search with the controls clipped to the bounds,
           ``matlab_iterations`` iterations per sample.
@@ -72,7 +73,7 @@ class NNMPCConfig(MPCConfig):
         Lags the model must have (checked against the model when given).
     """
 
-    method: str = "L-BFGS-B"
+    method: str = "gauss-newton"
     max_iter: int = 50
     tol: float = 1e-6
     bias_correction: str = "none"
@@ -133,7 +134,7 @@ class NNMPC(PredictiveController):
         and ``predict_horizon(y_past, u_past, u_future) -> (yhat, dyhat_du)``.
     config : NNMPCConfig, optional
         Horizons, weights, bounds and solver; defaults (N1=1, N2=7, Nu=2, rho=0.05,
-        ``0 <= u <= 4``, L-BFGS-B) if omitted.
+        ``0 <= u <= 4``, bounded Gauss-Newton) if omitted.
 
     Raises
     ------
