@@ -1,9 +1,12 @@
 """How long identification data takes to generate.
 
 Times ``generate_identification_data`` for 8000 samples (MATLAB's training record) and
-100 000 samples, and, in the same process, a naive baseline that simulates the same 8000
-samples with one ``solve_ivp`` call per sample (same integrator and tolerances), the way
-a sample-by-sample loop does. Prints medians over the repeats and the speed-up.
+100 000 samples, and, in the same process, two baselines that simulate the same 8000
+samples one solver call per sample with the state carried over (MATLAB's loop): with
+``CSTR.step`` (the package's own integrator, so the ratio is what integrating whole
+constant-input stretches buys) and with a naive ``solve_ivp`` DOP853 call per sample on
+``CSTR.rhs`` (what a straightforward implementation does). Prints medians over the
+repeats and the speed-ups.
 
 Run from the repository root::
 
@@ -36,8 +39,17 @@ def median_time(func, repeats):
     return statistics.median(times), min(times), result
 
 
-def naive_per_sample(plant, x0, u, dt, rtol=1e-10, atol=1e-12):
-    """One solve_ivp call per sample with the state carried over (the baseline)."""
+def step_per_sample(plant, x0, u, dt):
+    """One CSTR.step call per sample with the state carried over (same integrator)."""
+    x = np.empty((u.size, 2))
+    x[0] = x0
+    for k in range(u.size - 1):
+        x[k + 1] = plant.step(x[k], u[k], dt)
+    return x
+
+
+def naive_per_sample(plant, x0, u, dt, rtol=1e-11, atol=1e-13):
+    """One solve_ivp (DOP853) call per sample with the state carried over."""
     x = np.empty((u.size, 2))
     x[0] = x0
     for k in range(u.size - 1):
@@ -70,13 +82,13 @@ def main(argv=None):
 
     fast_time, fast = rows[8000]
     plant = CSTR()
-    base_time, base_best, x_naive = median_time(
-        lambda: naive_per_sample(plant, fast.x[0], fast.u[:, 0], fast.dt), repeats)
-    print(f"baseline: one solve_ivp call per sample, 8000 samples: {base_time:8.3f} s "
-          f"({base_best:.3f} s)")
-    print(f"speed-up of generate_identification_data over the baseline: "
-          f"{base_time / fast_time:.1f}x")
-    print(f"max |x_fast - x_naive| over the 8000 samples: {np.abs(fast.x - x_naive).max():.2e}")
+    for label, baseline in (("CSTR.step per sample", step_per_sample),
+                            ("solve_ivp DOP853 per sample", naive_per_sample)):
+        base_time, base_best, x_base = median_time(
+            lambda b=baseline: b(plant, fast.x[0], fast.u[:, 0], fast.dt), repeats)
+        print(f"baseline, {label:>27}, 8000 samples: {base_time:8.3f} s ({base_best:.3f} s);"
+              f" speed-up {base_time / fast_time:5.1f}x; "
+              f"max |x - x_baseline| {np.abs(fast.x - x_base).max():.1e}")
 
 
 if __name__ == "__main__":
