@@ -292,6 +292,86 @@ def _add_validate_parser(subparsers):
     p.set_defaults(func=_cmd_validate)
 
 
+def _cmd_fit(args):
+    import time
+    import warnings
+
+    from cstrctl.data import IODataset
+    from cstrctl.narx import BEST_PARAMS, PAPER_PARAMS, NARXModel, decimate_io
+
+    params = dict(PAPER_PARAMS if args.preset == "paper" else BEST_PARAMS)
+    for key, value in (("hidden_layer_size", args.hidden), ("n_output_lags", args.na),
+                       ("n_input_lags", args.nb), ("input_delay", args.nk),
+                       ("loss", args.loss), ("horizon", args.horizon),
+                       ("sample_time_multiple", args.multiple), ("alpha", args.alpha),
+                       ("activation", args.activation)):
+        if value is not None:
+            params[key] = value
+    if args.early_stopping:
+        params["early_stopping"] = True
+    train = IODataset.load(args.data)
+    model = NARXModel(**params, random_state=args.seed)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.fit(train)
+    fit_time = time.perf_counter() - t0
+    model.save(args.out)
+    res = model.optimize_result_
+    na, nb = model.n_output_lags, model.n_input_lags
+    print(f"NARX {na}+{nb} inputs, {model.hidden_layer_size} hidden ({model.activation}), "
+          f"loss={model.loss}" + (f" (horizon {model.horizon})" if model.loss != "one_step"
+                                  else "")
+          + f", dt = {model.dt_:g} s ({model.sample_time_multiple} x {model.data_dt_:g} s)")
+    print(f"trained on {model.n_train_samples_} samples at dt_ in {fit_time:.2f} s; "
+          + (f"LM: {res.n_iter} iterations, status {res.status}: {res.message}"
+             if res is not None else "no LM refinement"))
+    for w in caught:
+        print(f"warning: {w.message}")
+    records = [("train", train)] + [(path, IODataset.load(path)) for path in args.test]
+    k = args.k
+    print(f"{'record':>24} {'one-step':>10} {f'{k}-step':>10} {'free run':>10} "
+          f"{'persist 1':>10} {f'persist {k}':>10}   (NRMSE at dt_)")
+    for name, ds in records:
+        u, y = decimate_io(ds.u, ds.y, model.sample_time_multiple)
+        sc = model.score_record(u, y, k=k)
+        print(f"{name[-24:]:>24} {sc['one_step']:>10.4f} {sc['k_step']:>10.4f} "
+              f"{sc['free_run']:>10.4f} {sc['persistence_one_step']:>10.4f} "
+              f"{sc['persistence_k_step']:>10.4f}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _add_fit_parser(subparsers):
+    from cstrctl.narx import LOSSES
+
+    p = subparsers.add_parser(
+        "fit", help="fit a NARX model (MLPRegressor + Levenberg-Marquardt) to a record")
+    p.add_argument("--data", required=True, metavar="FILE.npz",
+                   help="training record written by `cstrctl data`")
+    p.add_argument("--out", required=True, metavar="MODEL.npz", help="model file to write")
+    p.add_argument("--preset", choices=["paper", "best"], default="paper",
+                   help="paper: 4-7-1 one-step LM at the data's dt; best: the best recipe "
+                        "found (see cstrctl.narx.BEST_PARAMS) (paper)")
+    p.add_argument("--hidden", type=int, help="hidden units")
+    p.add_argument("--na", type=int, help="output lags")
+    p.add_argument("--nb", type=int, help="input lags")
+    p.add_argument("--nk", type=int, help="input delay")
+    p.add_argument("--activation", choices=["tanh", "logistic"], help="hidden activation")
+    p.add_argument("--loss", choices=list(LOSSES), help="training loss")
+    p.add_argument("--horizon", type=int, help="window length of the multi-step losses")
+    p.add_argument("--multiple", type=int,
+                   help="model sample time as a multiple of the data's")
+    p.add_argument("--alpha", type=float, help="weight decay")
+    p.add_argument("--early-stopping", action="store_true",
+                   help="stop on the last 25%% of the record as a validation block")
+    p.add_argument("--seed", type=int, default=0, help="random_state of the network (0)")
+    p.add_argument("--k", type=int, default=7, help="k of the k-step error in the summary (7)")
+    p.add_argument("--test", nargs="*", default=[], metavar="FILE.npz",
+                   help="records to score the model on, besides the training record")
+    p.set_defaults(func=_cmd_fit)
+
+
 def build_parser():
     """The argument parser with every subcommand."""
     from cstrctl import __version__
@@ -307,6 +387,7 @@ def build_parser():
     _add_control_parser(subparsers)
     _add_bench_parser(subparsers)
     _add_validate_parser(subparsers)
+    _add_fit_parser(subparsers)
     return parser
 
 

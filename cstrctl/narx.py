@@ -28,6 +28,7 @@ import json
 import numbers
 import warnings
 import zipfile
+from dataclasses import dataclass, field
 
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
@@ -41,10 +42,17 @@ from cstrctl._narx_rollout import input_features, rollout
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 
 __all__ = [
+    "BEST_DATA",
+    "BEST_PARAMS",
     "LOSSES",
+    "PAPER_PARAMS",
     "NARXModel",
     "NARXRegressor",
+    "SweepResult",
     "decimate_io",
+    "fit_best_model",
+    "fit_paper_model",
+    "hidden_size_sweep",
     "lag_embed",
     "nrmse",
 ]
@@ -903,3 +911,210 @@ def _unpack_data(data, y, dt):
                         "on arrays.")
     u, y = _check_record(data, y)
     return u, y, check_finite_positive("dt", dt)
+
+
+# ------------------------------------------------------------------ presets
+#: The paper's structure and training: 4-7-1, tanh, one-step LM (MATLAB's trainlm, 200
+#: epochs) at the data's sample time.
+PAPER_PARAMS = {"n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
+                "hidden_layer_size": 7, "activation": "tanh", "loss": "one_step",
+                "max_nfev": 200}
+
+#: The best recipe found (see :func:`fit_best_model`).
+BEST_PARAMS = {"n_output_lags": 2, "n_input_lags": 16, "input_delay": 0,
+               "hidden_layer_size": 7, "activation": "tanh", "loss": "one_step",
+               "sample_time_multiple": 25, "max_nfev": 200}
+
+#: Training data of the best recipe (passed to ``IdentificationConfig``).
+BEST_DATA = {"n_samples": 100_000, "seed": 2}
+
+
+def fit_paper_model(train, *, random_state=0, **overrides):
+    """The paper's 4-7-1 NARX trained by one-step LM on ``train`` (an IODataset).
+
+    Parameters
+    ----------
+    train : IODataset
+        Training record (the paper: 8000 samples).
+    random_state : int, default=0
+    **overrides
+        Any :class:`NARXModel` parameter, replacing :data:`PAPER_PARAMS`.
+
+    Returns
+    -------
+    NARXModel
+    """
+    return NARXModel(**{**PAPER_PARAMS, **overrides}, random_state=random_state).fit(train)
+
+
+def fit_best_model(train=None, *, random_state=0, **overrides):
+    """The best-found recipe: :data:`BEST_PARAMS` on :data:`BEST_DATA` by default.
+
+    Parameters
+    ----------
+    train : IODataset, optional
+        Training record at the plant's sample time; by default a fresh identification
+        experiment of :data:`BEST_DATA` (MATLAB-style random steps) is simulated.
+    random_state : int, default=0
+    **overrides
+        Any :class:`NARXModel` parameter, replacing :data:`BEST_PARAMS`.
+
+    Returns
+    -------
+    NARXModel
+        Its ``dt_`` is ``sample_time_multiple`` times the data's: resample records with
+        :func:`decimate_io` before calling the prediction methods.
+    """
+    if train is None:
+        from cstrctl.data import IdentificationConfig, generate_identification_data
+
+        train = generate_identification_data(IdentificationConfig(**BEST_DATA))
+    return NARXModel(**{**BEST_PARAMS, **overrides}, random_state=random_state).fit(train)
+
+
+# ------------------------------------------------------------------ structure sweep
+@dataclass(frozen=True)
+class SweepResult:
+    """Validation errors of NARX models over hidden sizes and lag orders.
+
+    Attributes
+    ----------
+    rows : tuple of dict
+        One per fitted model: ``n_output_lags``, ``n_input_lags``, ``hidden_layer_size``,
+        ``n_params``, ``fit_time`` (s), ``train_one_step``, ``val_one_step``,
+        ``val_k_step``, ``val_free_run`` (NRMSE) and ``k``.
+    criterion : str
+        The column minimised by :attr:`best`.
+    model_params : dict
+        The other :class:`NARXModel` parameters used for every fit.
+    """
+
+    rows: tuple
+    criterion: str = "val_one_step"
+    model_params: dict = field(default_factory=dict)
+
+    @property
+    def best(self):
+        """The row with the smallest ``criterion``."""
+        return min(self.rows, key=lambda r: r[self.criterion])
+
+    def table(self):
+        """The rows as a dict of numpy columns."""
+        return {key: np.array([r[key] for r in self.rows]) for key in self.rows[0]}
+
+    def summary(self):
+        """A fixed-width text table, best row marked with ``*``."""
+        cols = ("n_output_lags", "n_input_lags", "hidden_layer_size", "n_params",
+                "train_one_step", "val_one_step", "val_k_step", "val_free_run", "fit_time")
+        heads = ("na", "nb", "hidden", "params", "train 1-step", "val 1-step",
+                 f"val {self.rows[0]['k']}-step", "val free run", "fit (s)")
+        lines = ["  " + " ".join(f"{h:>12}" for h in heads)]
+        best = self.best
+        for r in self.rows:
+            cells = [f"{r[c]:>12d}" if isinstance(r[c], int) else f"{r[c]:>12.4g}"
+                     for c in cols]
+            lines.append(("* " if r is best else "  ") + " ".join(cells))
+        lines.append(f"best by {self.criterion}: na={best['n_output_lags']}, "
+                     f"nb={best['n_input_lags']}, hidden={best['hidden_layer_size']}")
+        return "\n".join(lines)
+
+    def plot(self, ax=None):
+        """Validation NRMSE against hidden size, one line per lag order and error kind."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            _, ax = plt.subplots(figsize=(7, 4))
+        tab = self.table()
+        orders = sorted({(r["n_output_lags"], r["n_input_lags"]) for r in self.rows})
+        for na, nb in orders:
+            sel = (tab["n_output_lags"] == na) & (tab["n_input_lags"] == nb)
+            h = tab["hidden_layer_size"][sel]
+            for key, style in (("val_one_step", "-o"), ("val_k_step", "--s"),
+                               ("val_free_run", ":^")):
+                ax.semilogy(h, tab[key][sel], style,
+                            label=f"na={na}, nb={nb}: {key.removeprefix('val_')}")
+        best = self.best
+        ax.axvline(best["hidden_layer_size"], color="0.6", lw=0.8)
+        ax.set_xlabel("hidden units")
+        ax.set_ylabel("validation NRMSE (-)")
+        ax.set_title(f"NARX structure sweep (best by {self.criterion})")
+        ax.legend(fontsize="small")
+        return ax
+
+    def to_dict(self):
+        """JSON-serialisable form."""
+        return {"rows": list(self.rows), "criterion": self.criterion,
+                "model_params": self.model_params}
+
+    def save(self, path):
+        """Write as JSON."""
+        with open(path, "w") as fh:
+            json.dump(self.to_dict(), fh, indent=1)
+
+    @classmethod
+    def load(cls, path):
+        """Read a JSON file written by :meth:`save`."""
+        with open(path) as fh:
+            d = json.load(fh)
+        return cls(rows=tuple(d["rows"]), criterion=d["criterion"],
+                   model_params=d["model_params"])
+
+
+def hidden_size_sweep(train, validation, *, hidden_sizes=range(1, 16), lag_orders=((2, 2),),
+                      k=7, criterion="val_one_step", random_state=0, progress=False,
+                      **model_params):
+    """Fit a NARX model for every hidden size and lag order; score on a validation record.
+
+    Parameters
+    ----------
+    train, validation : IODataset
+        Records at the data's sample time (e.g. ``data.split()``).
+    hidden_sizes : iterable of int, default=range(1, 16)
+    lag_orders : iterable of (int, int), default=((2, 2),)
+        ``(n_output_lags, n_input_lags)`` pairs.
+    k : int, default=7
+        Horizon of the k-step error.
+    criterion : {'val_one_step', 'val_k_step', 'val_free_run'}, default='val_one_step'
+        Column that selects :attr:`SweepResult.best`.
+    random_state : int, default=0
+    progress : bool, default=False
+        Show a tqdm progress bar.
+    **model_params
+        Other :class:`NARXModel` parameters (loss, sample_time_multiple, ...).
+
+    Returns
+    -------
+    SweepResult
+    """
+    import time
+
+    from tqdm.auto import tqdm
+
+    if criterion not in ("val_one_step", "val_k_step", "val_free_run"):
+        raise ValueError("`criterion` must be 'val_one_step', 'val_k_step' or "
+                         f"'val_free_run'; got {criterion!r}.")
+    hidden_sizes = [check_int("hidden_sizes", h, minimum=1) for h in hidden_sizes]
+    lag_orders = [(check_int("n_output_lags", a, minimum=1),
+                   check_int("n_input_lags", b, minimum=1)) for a, b in lag_orders]
+    if not hidden_sizes or not lag_orders:
+        raise ValueError("`hidden_sizes` and `lag_orders` must not be empty.")
+    m = model_params.get("sample_time_multiple", 1)
+    u_tr, y_tr = decimate_io(train.u, train.y, m)
+    u_va, y_va = decimate_io(validation.u, validation.y, m)
+    rows = []
+    grid = [(a, b, h) for a, b in lag_orders for h in hidden_sizes]
+    for na, nb, h in tqdm(grid, disable=not progress, desc="NARX sweep"):
+        model = NARXModel(na, nb, hidden_layer_size=h, random_state=random_state,
+                          **model_params)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            model.fit(train)
+        fit_time = time.perf_counter() - t0
+        sv = model.score_record(u_va, y_va, k=k)
+        st = model.score_record(u_tr, y_tr, k=1)
+        rows.append({"n_output_lags": na, "n_input_lags": nb, "hidden_layer_size": h,
+                     "n_params": int(model.regressor_.n_params_), "fit_time": fit_time,
+                     "train_one_step": st["one_step"], "val_one_step": sv["one_step"],
+                     "val_k_step": sv["k_step"], "val_free_run": sv["free_run"], "k": k})
+    return SweepResult(rows=tuple(rows), criterion=criterion, model_params=dict(model_params))
