@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import numbers
 import os
 import tempfile
 import zipfile
@@ -294,6 +295,10 @@ class IdentificationConfig:
         if self.excitation not in EXCITATIONS:
             raise ValueError(f"`excitation` must be one of {EXCITATIONS}; "
                              f"got {self.excitation!r}.")
+        for name in ("u_min", "u_max"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise TypeError(f"`{name}` must be a real number; got {type(value).__name__}.")
         if not (np.isfinite(self.u_min) and np.isfinite(self.u_max)
                 and self.u_min < self.u_max):
             raise ValueError("`u_min` must be smaller than `u_max`; got "

@@ -7,6 +7,8 @@ Every signal is a time-first array of ``n_samples`` values at sample time ``dt``
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 from scipy.signal import max_len_seq
 
@@ -16,6 +18,9 @@ __all__ = ["aprbs", "piecewise_constant", "prbs", "random_staircase", "random_st
 
 
 def _check_bounds(low_name, low, high_name, high):
+    for name, value in ((low_name, low), (high_name, high)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TypeError(f"`{name}` must be a real number; got {type(value).__name__}.")
     low = float(low)
     high = float(high)
     if not (np.isfinite(low) and np.isfinite(high) and low < high):
