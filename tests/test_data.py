@@ -544,6 +544,8 @@ CONFIG_ERRORS = [
     (dict(u_min=2.0, u_max=2.0), ValueError, "`u_min` must be smaller than `u_max`"),
     (dict(u_max=NAN), ValueError, "`u_min` must be smaller than `u_max`"),
     (dict(u_max=5.0), ValueError, "plant's bounds"),
+    (dict(u_min="0"), TypeError, "`u_min` must be a real number"),
+    (dict(u_max=None), TypeError, "`u_max` must be a real number"),
     (dict(u_min=-1.0), ValueError, "plant's bounds"),
     (dict(hold_min=20.0, hold_max=5.0), ValueError, "`hold_min` must not exceed `hold_max`"),
     (dict(hold_min=0.0), ValueError, "`hold_min`"),
