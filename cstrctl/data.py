@@ -90,7 +90,11 @@ class IODataset:
         if self.x is not None:
             x = as_float_array("x", self.x, shape=(u.shape[0], 2))
             object.__setattr__(self, "x", _readonly(x))
-        starts = tuple(int(s) for s in self.segment_starts)
+        try:
+            starts = tuple(check_int("segment_starts", s) for s in self.segment_starts)
+        except TypeError as exc:  # not integers (5.7 used to become 5) or not iterable
+            raise TypeError(f"`segment_starts` must be a sequence of integers; got "
+                            f"{self.segment_starts!r}.") from exc
         if not starts or starts[0] != 0 or any(b <= a for a, b in itertools.pairwise(starts)) \
                 or starts[-1] >= u.shape[0]:
             raise ValueError("`segment_starts` must be increasing indices starting at 0 and "
