@@ -7,6 +7,9 @@ import pickle
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from cstrctl.data import IdentificationConfig, IODataset, generate_identification_data
 from cstrctl.plant import CSTR, CSTRParams
@@ -355,6 +358,30 @@ class TestSaveLoad:
     def test_missing_folder_on_save(self, tmp_path):
         with pytest.raises(FileNotFoundError):
             small_dataset().save(tmp_path / "no" / "such" / "d.npz")
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data(), n=st.integers(1, 60), dt=st.floats(1e-6, 1e3),
+       with_x=st.booleans(), metadata=st.dictionaries(
+           st.text(max_size=8), st.one_of(st.integers(-10**6, 10**6), st.text(max_size=8),
+                                          st.lists(st.booleans(), max_size=3)), max_size=4))
+def test_save_load_round_trip_property(tmp_path, data, n, dt, with_x, metadata):
+    u = data.draw(hnp.arrays(np.float64, n, elements=finite))
+    y = data.draw(hnp.arrays(np.float64, (n, 1), elements=finite))
+    x = data.draw(hnp.arrays(np.float64, (n, 2), elements=finite)) if with_x else None
+    starts = sorted(data.draw(st.sets(st.integers(1, max(n - 1, 1)), max_size=4)))
+    starts = tuple(s for s in [0, *starts] if s < n)
+    ds = IODataset(u=u, y=y, dt=dt, x=x, segment_starts=starts, metadata=metadata)
+    path = tmp_path / "prop.npz"
+    ds.save(path)
+    assert_same_dataset(IODataset.load(path), ds)
+    train, val = ds.split() if n >= 2 else (ds, None)
+    if val is not None:
+        np.testing.assert_array_equal(np.concatenate([train.u, val.u]), ds.u)
 
 
 def write_random_bytes(path):

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import stats
 
 from cstrctl import excitation
@@ -238,3 +240,24 @@ ERRORS = [
 def test_errors(call, exc, match):
     with pytest.raises(exc, match=match):
         call()
+
+
+# --------------------------------------------------------------------------- properties
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 3000), dt=st.floats(0.01, 2.0),
+       hold_min=st.floats(1e-6, 30.0), extra=st.floats(0.0, 30.0), seed=st.integers(0, 2**32))
+def test_random_steps_length_bounds_and_holds(n, dt, hold_min, extra, seed):
+    hold_max = hold_min + extra
+    u = random_steps(n, dt, u_min=0.5, u_max=3.5, hold_min=hold_min, hold_max=hold_max,
+                     rng=seed)
+    assert u.shape == (n,)
+    assert u.min() >= 0.5 and u.max() <= 3.5
+    _, lengths = runs(u)
+    # holds are rounded to whole samples (at least one): within half a sample of the range;
+    # equal neighbouring levels would merge two holds, which has probability zero here
+    low = max(round(hold_min / dt), 1)
+    high = max(round(hold_max / dt), 1)
+    assert np.all((lengths[:-1] >= low) & (lengths[:-1] <= high))
+    assert lengths[-1] <= high
