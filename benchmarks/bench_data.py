@@ -75,10 +75,11 @@ def main(argv=None):
         print(f"generate_identification_data, {n:>7} samples: {med:8.3f} s ({best:.3f} s), "
               f"{1e6 * med / n:6.1f} us/sample")
 
-    config = IdentificationConfig(n_samples=8000, seed=0, output_limits=(20.0, 23.0))
-    med, best, ds = median_time(lambda: generate_identification_data(config), repeats)
-    print(f"  with output limits (20, 23),   8000 samples: {med:8.3f} s ({best:.3f} s), "
-          f"{len(ds.segment_starts)} segments")
+    for limits in ((20.0, 23.0), (21.0, 22.0)):
+        config = IdentificationConfig(n_samples=8000, seed=0, output_limits=limits)
+        med, best, ds = median_time(lambda c=config: generate_identification_data(c), repeats)
+        print(f"  with output limits {limits},  8000 samples: {med:8.3f} s ({best:.3f} s), "
+              f"{len(ds.segment_starts)} segments")
 
     fast_time, fast = rows[8000]
     plant = CSTR()
