@@ -258,6 +258,17 @@ class TestLinearize:
         np.testing.assert_allclose(disc.B, phi[:2, 2:], rtol=1e-10)
         assert control.dcgain(disc) == pytest.approx(control.dcgain(ref), rel=1e-9)
 
+    def test_nonlinear_system_response_matches_simulate(self, plant):
+        # python-control's own simulation of the NonlinearIOSystem, constant input
+        t = 0.2 * np.arange(101)
+        x0 = np.array([30.25, 21.4764])
+        resp = control.input_output_response(
+            plant.nonlinear_system(), t, np.full(t.size, 2.5), x0,
+            solve_ivp_method="DOP853", solve_ivp_kwargs={"rtol": 1e-11, "atol": 1e-13})
+        x = plant.simulate(x0, np.full(t.size - 1, 2.5), 0.2)
+        np.testing.assert_allclose(resp.states.T, x, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(resp.outputs, x[:, 1], rtol=0, atol=1e-8)
+
     def test_nonlinear_system_shape(self, plant):
         sys = plant.nonlinear_system()
         assert isinstance(sys, control.NonlinearIOSystem)
