@@ -24,6 +24,7 @@ Two layers:
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import numbers
 import warnings
@@ -545,9 +546,9 @@ class NARXModel(BaseEstimator):
             and the network (all checked before training).
         """
         na, nb, nk = self._check_params()
-        u, y, data_dt = _unpack_data(data, y, dt)
+        u, y, data_dt, seg_starts = _unpack_data(data, y, dt)
         m = self.sample_time_multiple
-        u, y = decimate_io(u, y, m)
+        u, y, seg = _decimate_segments(u, y, seg_starts, m)
         max_lag = _max_lag(na, nb, nk)
         n_val = round(self.validation_fraction * y.size) if self.early_stopping else 0
         n_tr = y.size - n_val
@@ -561,17 +562,21 @@ class NARXModel(BaseEstimator):
                 + (" and in the validation block" if n_val else "")
                 + f"; got n_samples = {y.size} after resampling by {m}.")
         X, target = lag_embed(u, y, n_output_lags=na, n_input_lags=nb, input_delay=nk)
+        # rows whose lag window straddles a restart of the plant are dropped
+        rows_t = np.arange(max_lag, y.size)
+        keep = rows_t - seg[0][rows_t] >= max_lag
+        X, target, rows_t = X[keep], target[keep], rows_t[keep]
         transform, skip = self._structure()
         if skip is not None:
             target = target - X @ skip
         if transform is not None:
             X = X @ transform
-        n_tr_rows = n_tr - max_lag
+        n_tr_rows = int(np.sum(rows_t < n_tr))
         reg = self._make_regressor(early_stopping=False)
         if n_val and not multi:
             # the regressor's validation block is its last rows: the record's last n_val
             reg.set_params(early_stopping=True,
-                           validation_fraction=n_val / target.size)
+                           validation_fraction=(target.size - n_tr_rows) / target.size)
         if multi and n_val:
             X_fit, t_fit = X[:n_tr_rows], target[:n_tr_rows]
         else:
@@ -580,7 +585,7 @@ class NARXModel(BaseEstimator):
         result = reg.optimize_result_
         self.regressor_ = reg
         if multi and self.multistep_max_nfev:
-            result = self._fit_multistep(reg, u, y, n_tr, max_lag)
+            result = self._fit_multistep(u, y, n_tr, max_lag, seg)
         self.dt_ = float(data_dt * m)
         self.data_dt_ = float(data_dt)
         self.max_lag_ = max_lag
@@ -588,19 +593,31 @@ class NARXModel(BaseEstimator):
         self.n_train_samples_ = int(n_tr)
         return self
 
-    def _windows(self, n_first, n_stop, max_lag):
-        """Window starts within samples [n_first, n_stop) for the multi-step loss."""
+    def _windows(self, n_first, n_stop, max_lag, seg):
+        """Window starts within samples [n_first, n_stop) for the multi-step loss.
+
+        A window lies inside one continuous segment and starts ``max_lag`` samples after
+        the segment's start.
+        """
         h = self.horizon
         lo = max(n_first, max_lag)
-        if self.loss == "free_run":
-            return np.arange(lo, n_stop - h + 1, h)
-        return np.arange(lo, n_stop - h + 1, self.window_stride)
+        step = h if self.loss == "free_run" else self.window_stride
+        seg_start, seg_stop = seg
+        starts = []
+        for a in np.unique(seg_start[lo:n_stop]):
+            first = max(lo, a + max_lag)
+            stop = min(n_stop, int(seg_stop[a]))
+            starts.append(np.arange(first, stop - h + 1, step))
+        return np.concatenate(starts) if starts else np.zeros(0, dtype=int)
 
-    def _fit_multistep(self, reg, u, y, n_tr, max_lag):
+    def _fit_multistep(self, u, y, n_tr, max_lag, seg):
         na, h = self.n_output_lags, self.horizon
         net0 = self._fitted_net()
         U = input_features(u, self.n_input_lags, self.input_delay)
-        starts = self._windows(0, n_tr, max_lag)
+        starts = self._windows(0, n_tr, max_lag, seg)
+        if starts.size == 0:
+            raise ValueError(f"too few samples: no window of horizon {h} fits in a "
+                             "continuous training segment.")
         n_res = starts.size * h
         # residuals normalised so that their squared sum weighs like a one-step sum over
         # the training record: alpha keeps its meaning across losses
@@ -616,8 +633,8 @@ class NARXModel(BaseEstimator):
             return S.reshape(n_res, -1) * w
 
         validation = None
-        if n_tr < y.size:
-            vstarts = self._windows(n_tr, y.size, max_lag)
+        vstarts = self._windows(n_tr, y.size, max_lag, seg) if n_tr < y.size else ()
+        if len(vstarts):
             vtarget = y[vstarts[:, None] + np.arange(h)]
 
             def validation(th):
@@ -631,7 +648,7 @@ class NARXModel(BaseEstimator):
             weight_mask=_net.weight_mask(n_in, self.hidden_layer_size),
             max_nfev=self.multistep_max_nfev, tol=self.tol, validation=validation,
             n_iter_no_change=self.n_iter_no_change, what="the multi-step windows")
-        reg._set_weights(result.x, n_in)
+        self.regressor_._set_weights(result.x, n_in)
         return result
 
     # ------------------------------------------------------------- prediction
@@ -903,14 +920,29 @@ def _unpack_data(data, y, dt):
         if y is not None or dt is not None:
             raise TypeError("pass either a dataset or arrays `u`, `y` with `dt`, not both.")
         u, yy = _check_record(data.u, data.y)
-        return u, yy, check_finite_positive("dt", data.dt)
+        starts = tuple(int(v) for v in getattr(data, "segment_starts", (0,)))
+        return u, yy, check_finite_positive("dt", data.dt), starts
     if y is None:
         raise TypeError("`y` is required when `data` is an input array.")
     if dt is None:
         raise TypeError("`dt` (the sample time of the arrays, s) is required when fitting "
                         "on arrays.")
     u, y = _check_record(data, y)
-    return u, y, check_finite_positive("dt", dt)
+    return u, y, check_finite_positive("dt", dt), (0,)
+
+
+def _decimate_segments(u, y, starts, factor):
+    """Resample each continuous segment; per sample, the start and stop of its segment."""
+    bounds = [*starts, u.size]
+    pieces = [decimate_io(u[a:b], y[a:b], factor) for a, b in itertools.pairwise(bounds)]
+    pieces = [p for p in pieces if p[1].size] or [decimate_io(u, y, factor)]
+    lengths = np.array([p[1].size for p in pieces])
+    stops = np.cumsum(lengths)
+    seg_start = np.repeat(stops - lengths, lengths)
+    seg_stop = np.repeat(stops, lengths)
+    u = np.concatenate([p[0] for p in pieces])
+    y = np.concatenate([p[1] for p in pieces])
+    return u, y, (seg_start, seg_stop)
 
 
 # ------------------------------------------------------------------ presets

@@ -362,3 +362,21 @@ def test_regressor_passes_check_estimator():
 
 def test_network_parameter_count():
     assert _narx_net.n_params(4, 7) == 43
+
+
+def test_segments_are_not_straddled(record):
+    from cstrctl.data import IODataset
+
+    u, y = record
+    # a restart at 300: glue a second record whose start does not continue the first
+    y2 = y.copy()
+    y2[300:] = _true_system(u[300:], y0=(1.0, 1.0))
+    data = IODataset(u=u, y=y2, dt=1.0, segment_starts=(0, 300))
+    one = NARXModel(hidden_layer_size=4, random_state=0, max_nfev=60).fit(data)
+    assert one.score_record(u[300:], y2[300:])["free_run"] < 0.02
+    multi = NARXModel(hidden_layer_size=2, random_state=0, max_nfev=10, loss="k_step",
+                      horizon=5, window_stride=4, multistep_max_nfev=5).fit(data)
+    # windows start every 4 samples from max_lag after each segment start and end inside it
+    n_windows = 2 * np.arange(2, 300 - 5 + 1, 4).size
+    n_weights = 2 * (4 + 1)
+    assert multi.optimize_result_.fun.size == n_windows * 5 + n_weights

@@ -1,0 +1,95 @@
+"""Benchmark of cstrctl.narx: fit times and the NRMSE table on the standard test record.
+
+Run:  python benchmarks/bench_narx.py [--repeats 3] [--skip-best]
+
+Training: the paper's 8000 samples (seed 0) for the paper's 4-7-1 model, and the best
+recipe's own data (cstrctl.narx.BEST_DATA) for the best model. Test: the 2000-sample
+record of seed 1. NRMSE = RMSE / std(y_test), each at the model's own sample time
+(the test record is resampled with decimate_io for a coarser model), with the
+persistence baseline yhat(t) = y(t-k) at the same sample time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import warnings
+
+from sklearn.exceptions import ConvergenceWarning
+
+from cstrctl.data import IdentificationConfig, generate_identification_data
+from cstrctl.narx import (
+    BEST_DATA,
+    BEST_PARAMS,
+    PAPER_PARAMS,
+    NARXModel,
+    NARXRegressor,
+    decimate_io,
+    lag_embed,
+)
+
+
+def _median_time(fn, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--skip-best", action="store_true", help="only the paper model")
+    args = parser.parse_args(argv)
+    warnings.simplefilter("ignore", ConvergenceWarning)
+
+    train = generate_identification_data(IdentificationConfig(n_samples=8000, seed=0))
+    test = generate_identification_data(IdentificationConfig(n_samples=2000, seed=1))
+    X, t = lag_embed(train.u, train.y)
+
+    print("fit times (median of", args.repeats, "repeats)")
+    t_mlp, _ = _median_time(lambda: NARXRegressor(7, max_nfev=0, random_state=0).fit(X, t),
+                            args.repeats)
+    t_all, reg = _median_time(lambda: NARXRegressor(7, random_state=0).fit(X, t),
+                              args.repeats)
+    res = reg.optimize_result_
+    print(f"  4-7-1 on 8000 samples: MLPRegressor init {t_mlp:.2f} s, + LM "
+          f"{t_all - t_mlp:.2f} s ({res.nfev} evaluations, {res.n_iter} Jacobians) "
+          f"= {t_all:.2f} s")
+    t_paper, paper = _median_time(
+        lambda: NARXModel(**PAPER_PARAMS, random_state=0).fit(train), args.repeats)
+    print(f"  NARXModel paper preset: {t_paper:.2f} s")
+    models = [("paper 4-7-1, one-step LM, dt 0.2 s, 8000 samples", paper)]
+    if not args.skip_best:
+        t0 = time.perf_counter()
+        big = generate_identification_data(IdentificationConfig(**BEST_DATA))
+        t_data = time.perf_counter() - t0
+        t_best, best = _median_time(
+            lambda: NARXModel(**BEST_PARAMS, random_state=0).fit(big), args.repeats)
+        print(f"  best preset: data ({big.n_samples} samples) {t_data:.2f} s, "
+              f"fit {t_best:.2f} s")
+        na, nb = BEST_PARAMS["n_output_lags"], BEST_PARAMS["n_input_lags"]
+        models.append((f"best {na + nb}-{BEST_PARAMS['hidden_layer_size']}-1, "
+                       f"{BEST_PARAMS['loss']}, dt {best.dt_:g} s, {big.n_samples} samples",
+                       best))
+
+    k = 7
+    print(f"\nNRMSE on the 2000-sample seed-1 test record (k = {k} steps of the model's dt)")
+    print(f"  {'model':<58} {'one-step':>9} {f'{k}-step':>9} {'free run':>9}")
+    for name, model in models:
+        u, y = decimate_io(test.u, test.y, model.sample_time_multiple)
+        sc = model.score_record(u, y, k=k)
+        print(f"  {name:<58} {sc['one_step']:>9.4f} {sc['k_step']:>9.4f} "
+              f"{sc['free_run']:>9.3f}")
+        print(f"  {'  persistence at dt ' + format(model.dt_, 'g') + ' s':<58} "
+              f"{sc['persistence_one_step']:>9.4f} {sc['persistence_k_step']:>9.4f} "
+              f"{'':>9}")
+        print(f"  {'  ratio k-step / persistence k-step':<58} {'':>9} "
+              f"{sc['k_step'] / sc['persistence_k_step']:>9.3f}")
+
+
+if __name__ == "__main__":
+    main()
