@@ -8,6 +8,7 @@ saved as a PNG file.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 
@@ -41,7 +42,7 @@ def text_figure(title, lines, *, fontsize=9):
     title : str
         Page title.
     lines : list of str
-        Text lines; long listings are split over two columns.
+        Text lines; long listings are split over up to three columns.
     fontsize : float, default=9
 
     Returns
@@ -52,10 +53,10 @@ def text_figure(title, lines, *, fontsize=9):
 
     fig = plt.figure(figsize=PAGE_SIZE)
     fig.text(0.05, 0.95, title, fontsize=16, weight="bold", va="top")
-    per_column = 58
+    per_column = 44
     columns = [lines[i:i + per_column] for i in range(0, max(len(lines), 1), per_column)]
     width = 0.9 / max(len(columns), 1)
-    for i, column in enumerate(columns[:2]):
+    for i, column in enumerate(columns[:3]):
         fig.text(0.05 + i * width, 0.89, "\n".join(column), family="monospace",
                  fontsize=fontsize, va="top")
     return fig
@@ -111,6 +112,10 @@ def write_png(fig, path, *, dpi=110):
 class Report:
     """An ordered collection of named pages, written to one PDF and to PNG files.
 
+    A page is a matplotlib figure or a function that makes one; functions are called
+    only while writing, and every figure is closed as soon as its page is written, so a
+    long report never holds more than one figure.
+
     Parameters
     ----------
     title : str
@@ -119,14 +124,14 @@ class Report:
     Examples
     --------
     >>> report = Report("example")
-    >>> _ = report.add("notes", text_figure("Notes", ["one line"]))
-    >>> report.n_pages
-    1
+    >>> report.add("notes", lambda: text_figure("Notes", ["one line"]), png=False)
+    >>> report.n_pages, report.names
+    (1, ['notes'])
     """
 
     def __init__(self, title):
         self.title = str(title)
-        self._pages = []  # (name, figure, png)
+        self._pages = []  # (name, figure or factory, png)
 
     @property
     def n_pages(self):
@@ -138,21 +143,18 @@ class Report:
         """Names of the pages, in order."""
         return [name for name, _, _ in self._pages]
 
-    def add(self, name, fig, *, png=True):
-        """Append a figure as a page; with `png` it is also saved as ``name.png``.
+    def add(self, name, page, *, png=True):
+        """Append a page: a figure, or a function of no arguments returning one.
 
-        Returns
-        -------
-        matplotlib.figure.Figure
-            `fig`, for chaining.
+        With `png` the page is also saved as ``name.png``.
         """
-        if any(name == other for other, _, _ in self._pages):
+        name = str(name)
+        if name in self.names:
             raise ValueError(f"a page named {name!r} exists already.")
-        self._pages.append((str(name), fig, bool(png)))
-        return fig
+        self._pages.append((name, page, bool(png)))
 
-    def write(self, folder, *, pdf_name="report.pdf", metadata=None):
-        """Write ``pdf_name`` and the PNG files into `folder` and close the figures.
+    def write(self, folder, *, pdf_name="report.pdf", metadata=None, dpi=100):
+        """Write ``pdf_name`` and the PNG files into `folder`.
 
         Parameters
         ----------
@@ -161,6 +163,8 @@ class Report:
         pdf_name : str, default='report.pdf'
         metadata : dict, optional
             PDF metadata (``Subject``, ``Keywords``, ...).
+        dpi : float, default=100
+            Resolution of the PNG files.
 
         Returns
         -------
@@ -174,18 +178,19 @@ class Report:
         pdf_path = os.path.join(folder, pdf_name)
         pngs = []
         info = {"Title": self.title, "Creator": "cstrctl", **(metadata or {})}
-        try:
-            with PdfPages(pdf_path, metadata=info) as pdf:
-                for name, fig, png in self._pages:
+        with PdfPages(pdf_path, metadata=info) as pdf:
+            for name, page, png in self._pages:
+                fig = page() if callable(page) else page
+                try:
                     pdf.savefig(fig)
+                    fig.set_layout_engine("none")  # keep the layout just computed
                     if png:
                         path = os.path.join(folder, f"{name}.png")
-                        write_png(fig, path)
+                        write_png(fig, path, dpi=dpi)
                         pngs.append(path)
-                n_pages = pdf.get_pagecount()
-        finally:
-            for _, fig, _ in self._pages:
-                plt.close(fig)
+                finally:
+                    plt.close(fig)
+            n_pages = pdf.get_pagecount()
         return {"pdf": pdf_path, "pngs": pngs, "n_pages": n_pages}
 
 
@@ -217,36 +222,65 @@ def _config_lines(config):
     return lines
 
 
-def _closed_loop_pages(report, scenario, runs):
-    """Figures 7-8 (NNMPC with and without controller) and all controllers overlaid."""
+#: Fixed colour per controller, the same on every page.
+COLOURS = {"nnmpc": "tab:blue", "lmpc": "tab:orange", "pi": "tab:green", "nmpc": "tab:red",
+           "open-loop": "tab:purple"}
+
+
+def controller_labels(config, models=None):
+    """Legend labels naming each controller and its settings."""
+    c = config.controller
+    mpc = f"N1={c.N1}, N2={c.N2}, Nu={c.Nu}, rho={c.rho:g}"
+    model = ""
+    if models and c.nnmpc_model in models:
+        m = models[c.nnmpc_model]
+        model = (f"{c.nnmpc_model} {m.n_output_lags + m.n_input_lags}-"
+                 f"{m.hidden_layer_size}-1 NARX, ")
+    return {"nnmpc": f"NNMPC ({model}{mpc}, {c.method})",
+            "lmpc": f"linear MPC (linearised at w1={c.lmpc_operating_input:g}, {mpc})",
+            "pi": None,  # the PI controller's own label carries its tuning
+            "nmpc": f"ideal NMPC (true plant, {mpc}, {c.method})",
+            "open-loop": "without controller (w1 held at u(-1))"}
+
+
+def _closed_loop_figure(scenario, runs, names, title, labels, measured):
     import matplotlib.pyplot as plt
 
-    for key, names, title in (
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=PAGE_SIZE, layout="constrained",
+                             height_ratios=[3, 2, 1.2])
+    for i, name in enumerate(names):
+        for ax in axes:  # one colour per controller, measured and true output alike
+            ax.set_prop_cycle(color=[COLOURS.get(name, "k")])
+        runs[name].plot(axes=axes, label=labels.get(name) or runs[name].controller,
+                        reference=i == 0)
+    if not measured:  # overlays of many noisy records hide the true outputs
+        for line in list(axes[0].lines):
+            if str(line.get_label()).endswith(", measured"):
+                line.remove()
+    axes[0].set_title("")
+    axes[0].set_ylabel("output $C_b$ (mol/l)")
+    axes[1].set_ylabel("input $w_1$ (l/s)")
+    axes[2].set_ylabel("level $h$")
+    axes[2].set_xlabel("time (s)")
+    for ax in axes[:2]:
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    description = next(iter(runs.values())).metadata.get("scenario", {}).get("description")
+    fig.suptitle(f"Scenario {scenario}: {title}" + (f"\n{description}" if description
+                                                    else ""))
+    return fig
+
+
+def _closed_loop_pages(report, scenario, runs, labels):
+    """Figures 7-8 (NNMPC with and without controller) and all controllers overlaid."""
+    for key, names, title, measured in (
             ("fig7-8", ("open-loop", "nnmpc"),
-             "with (NNMPC) and without controller (figures 7-8)"),
-            ("controllers", tuple(runs), "every controller")):
-        present = [n for n in names if n in runs]
-        if not present:
-            continue
-        fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8.27, 9.5),
-                                 layout="constrained", height_ratios=[3, 2, 1.3])
-        for i, name in enumerate(present):
-            runs[name].plot(axes=axes, label=_legend_label(name, runs[name]),
-                            reference=i == 0)
-        axes[0].set_title("")
-        axes[0].set_ylabel("output $C_b$ (mol/l)")
-        axes[1].set_ylabel("input $w_1$ (l/s)")
-        axes[2].set_ylabel("level $h$")
-        axes[2].set_xlabel("time (s)")
-        axes[0].legend(fontsize=7, loc="best")
-        axes[1].legend(fontsize=7, loc="best")
-        fig.suptitle(f"Scenario {scenario}: {title}")
-        report.add(f"closed-loop-{scenario}-{key}", fig)
-
-
-def _legend_label(name, res):
-    label = str(res.controller)
-    return label if name in label.lower() else f"{name}: {label}"
+             "closed loop with (NNMPC) and without controller, control signal "
+             "(figures 7-8)", True),
+            ("controllers", tuple(runs), "every controller (true outputs)", False)):
+        present = tuple(n for n in names if n in runs)
+        if present:
+            report.add(f"closed-loop-{scenario}-{key}", functools.partial(
+                _closed_loop_figure, scenario, runs, present, title, labels, measured))
 
 
 def _metrics_table(result):
@@ -264,30 +298,41 @@ def _metrics_table(result):
 
 
 def structure_text(name, model):
-    """E.g. ``'paper: 4-7-1 NARX (na=2, nb=2, nk=0), one_step loss'``."""
+    """E.g. ``'paper: 4-7-1 NARX (na=2, nb=2, nk=0, dt=0.2 s), one_step loss'``."""
     n_in = model.n_output_lags + model.n_input_lags
     return (f"{name}: {n_in}-{model.hidden_layer_size}-1 NARX (na={model.n_output_lags}, "
-            f"nb={model.n_input_lags}, nk={model.input_delay}), {model.loss} loss")
+            f"nb={model.n_input_lags}, nk={model.input_delay}, dt={model.dt_:g} s), "
+            f"{model.loss} loss")
 
 
 _KINDS = (("one_step", "one-step-ahead (figures 4-5)"), ("k_step", "k-step-ahead"),
           ("free_run", "free-run simulation"))
 
 
+def _validation_figure(val, kind, text, title):
+    fig = val.plot(kind)
+    fig.set_size_inches(*PAGE_SIZE)
+    fig.suptitle(f"{text}\n{title} prediction on training, validation and test data")
+    return fig
+
+
+def _correlation_figure(val, text):
+    fig = val.plot_correlations("test")
+    fig.set_size_inches(*PAGE_SIZE)
+    fig.suptitle(f"{text}\nBillings-Voon (and Billings-Zhu) correlation tests of the "
+                 f"one-step residuals, test data (N = {val.correlation['test'].n_samples})")
+    return fig
+
+
 def _identification_pages(report, result):
     for name, val in result.identification.items():
         text = structure_text(name, result.models[name])
         for kind, title in _KINDS:
-            fig = val.plot(kind)
             if kind == "k_step":
-                title = f"{val.k}-step-ahead (the controller's N2)"
-            fig.suptitle(f"{text}\n{title} prediction on training, validation and test "
-                         "data")
-            report.add(f"validation-{name}-{kind.replace('_', '-')}", fig)
-        fig = val.plot_correlations("test")
-        fig.suptitle(f"{text}\nBillings-Voon (and Billings-Zhu) correlation tests of the "
-                     f"one-step residuals, test data (N = {val.correlation['test'].n_samples})")
-        report.add(f"correlation-{name}", fig)
+                title = f"{val.k}-step-ahead ({val.k * val.dt:g} s)"
+            report.add(f"validation-{name}-{kind.replace('_', '-')}",
+                       functools.partial(_validation_figure, val, kind, text, title))
+        report.add(f"correlation-{name}", functools.partial(_correlation_figure, val, text))
 
 
 def _identification_tables(report, result):
@@ -307,33 +352,52 @@ def _identification_tables(report, result):
             row.append(f"{len(tests) - len(tests.failed)}/{len(tests)} "
                        f"{'pass' if tests.passed else 'FAIL'}")
         rows.append(row)
-    k = next(iter(result.identification.values())).k if result.identification else 0
-    report.add("identification-statistics", table_figure(
-        "Identification statistics: NRMSE = RMSE / std(y)", header, rows,
+    k = next(iter(result.identification.values())).k
+    report.add("identification-statistics", functools.partial(
+        table_figure, "Identification statistics: NRMSE = RMSE / std(y)", header, rows,
         notes=f"NRMSE of one-step, {k}-step-ahead and free-run predictions on the training "
               "block, the validation block (last 25 % of the record) and the separate test "
               "record; 0 is perfect, 1 is no better than the mean. Billings: correlation "
               "tests passed (of 5 Billings-Voon + 2 Billings-Zhu) and the overall verdict at "
               "family-wise level 5 % (Bonferroni)."), png=False)
-    header = ["structure", "record"] + [t.text for t in
-                                        next(iter(result.identification.values()))
-                                        .correlation["test"]]
+    first = next(iter(result.identification.values())).correlation["test"]
+    header = ["structure", "record"] + [t.text for t in first]
     rows = []
     for name, val in result.identification.items():
         for record in ("training", "test"):
             rows.append([name, record] + [
                 f"{t.n_outside}/{t.n_counted} (<= {t.threshold}) "
                 f"{'pass' if t.passed else 'FAIL'}" for t in val.correlation[record]])
-    report.add("billings-tests", table_figure(
-        "Correlation tests: lags outside the 95 % band / lags counted (allowed)", header,
-        rows, notes="Band +-1.96/sqrt(N), correlations with the mean removed. A test "
-                    "fails when more lags fall outside than a white residual would give "
-                    "with probability 5 % (the count's null distribution accounts for "
-                    "correlated lags)."), png=False)
+    report.add("billings-tests", functools.partial(
+        table_figure, "Correlation tests: lags outside the 95 % band / lags counted (allowed)",
+        header, rows,
+        notes="Band +-1.96/sqrt(N), correlations with the mean removed. A test fails when "
+              "more lags fall outside than a white residual would give with probability 5 % "
+              "(the count's null distribution accounts for correlated lags)."), png=False)
+
+
+def _sweep_figure(sweep):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 5.5), layout="constrained")
+    sweep.plot(ax=ax)
+    best = sweep.best
+    ax.set_title(f"Hidden-size sweep on the paper's data (validation block); best by "
+                 f"{sweep.criterion}: {best['hidden_layer_size']} hidden units")
+    return fig
+
+
+def _data_figure(data):
+    fig = data.plot()
+    fig.axes[0].set_title(f"Identification data (figure 2): {data.n_samples} samples, "
+                          f"dt = {data.dt} s")
+    return fig
 
 
 def run_report(result):
     """Assemble the pages of a run's report from its result objects.
+
+    Figures are made only when the report is written (:meth:`Report.write`).
 
     Parameters
     ----------
@@ -344,25 +408,26 @@ def run_report(result):
     Report
     """
     report = Report("cstrctl run report")
-    report.add("title", text_figure("cstrctl run report", _title_lines(result)), png=False)
-    report.add("configuration", text_figure("Configuration", _config_lines(result.config)),
-               png=False)
+    report.add("title", functools.partial(text_figure, "cstrctl run report",
+                                          _title_lines(result)), png=False)
+    report.add("configuration", functools.partial(text_figure, "Configuration",
+                                                  _config_lines(result.config)), png=False)
     if result.steady_state_map is not None:
-        report.add("steady-state-map", result.steady_state_map.plot())
+        report.add("steady-state-map", result.steady_state_map.plot)
     if result.data is not None:
-        fig = result.data.plot()
-        fig.axes[0].set_title(f"Identification data (figure 2): {result.data.n_samples} "
-                              f"samples, dt = {result.data.dt} s")
-        report.add("data", fig)
+        report.add("data", functools.partial(_data_figure, result.data))
+    if result.sweep is not None:
+        report.add("hidden-size-sweep", functools.partial(_sweep_figure, result.sweep))
     if result.identification:
         _identification_pages(report, result)
         _identification_tables(report, result)
+    labels = controller_labels(result.config, result.models)
     for scenario, runs in result.closed_loop.items():
-        _closed_loop_pages(report, scenario, runs)
+        _closed_loop_pages(report, scenario, runs, labels)
     if result.closed_loop:
         header, rows = _metrics_table(result)
-        report.add("closed-loop-metrics", table_figure(
-            "Closed-loop metrics", header, rows,
+        report.add("closed-loop-metrics", functools.partial(
+            table_figure, "Closed-loop metrics", header, rows,
             notes="IAE and ISE over the whole run (Ts sum of |r - Cb| and (r - Cb)^2), "
                   "TV(u) = sum |u(k) - u(k-1)| from u(-1); overshoot and settling are the "
                   "worst over the setpoint segments; solve times per controller step."),

@@ -25,16 +25,30 @@ from cstrctl.plant import CSTRParams
 
 __all__ = [
     "CONTROLLERS",
+    "SCENARIOS",
+    "STAGES",
     "ConfigError",
     "ControllerSection",
     "DataSection",
     "NetworkSection",
     "RunConfig",
+    "RunResult",
     "ScenarioSection",
     "SeedSection",
+    "SteadyStateMap",
     "TrainingSection",
     "ValidationSection",
+    "git_commit",
     "load_config",
+    "make_controllers",
+    "make_scenarios",
+    "run",
+    "run_metadata",
+    "stage_closed_loop",
+    "stage_data",
+    "stage_identification",
+    "stage_validation",
+    "summary_dict",
 ]
 
 #: Controller names, in the order of the report and of ``summary.json``.
@@ -92,8 +106,12 @@ class DataSection:
     n_samples : int, default=8000
         Training record length (MATLAB's default); its last `validation_fraction` is the
         validation block.
-    test_n_samples : int, default=2000
-        Length of the separate test record (another seed, see :class:`SeedSection`).
+    test_n_samples : int, default=10000
+        Length of the separate test record (another seed, see :class:`SeedSection`); long
+        enough for the correlation tests of the best model at its 5 s sample time.
+    best_n_samples : int, default=100000
+        Record of the best recipe (:data:`cstrctl.narx.BEST_DATA`); its last
+        `validation_fraction` is its validation block.
     dt : float, default=0.2
         Sample time (s).
     excitation : {'random_steps', 'aprbs', 'prbs'}, default='random_steps'
@@ -107,7 +125,8 @@ class DataSection:
     """
 
     n_samples: int = 8000
-    test_n_samples: int = 2000
+    test_n_samples: int = 10000
+    best_n_samples: int = 100_000
     dt: float = 0.2
     excitation: str = "random_steps"
     hold_min: float = 5.0
@@ -118,6 +137,7 @@ class DataSection:
     def __post_init__(self):
         _int("data.n_samples", self.n_samples, 200)
         _int("data.test_n_samples", self.test_n_samples, 100)
+        _int("data.best_n_samples", self.best_n_samples, 200)
         _real("data.dt", self.dt, low=0, low_open=True)
         _choice("data.excitation", self.excitation, ("random_steps", "aprbs", "prbs"))
         _real("data.hold_min", self.hold_min, low=0, low_open=True)
@@ -129,7 +149,7 @@ class DataSection:
 
 @dataclass(frozen=True, kw_only=True)
 class NetworkSection:
-    """The NARX structure: the paper's, and the candidates of the structure search.
+    """The NARX structures: the paper's, the best recipe, and the sweep's candidates.
 
     Parameters
     ----------
@@ -138,13 +158,21 @@ class NetworkSection:
     n_output_lags, n_input_lags : int, default=2
         Lags ``na`` and ``nb`` of the paper's network.
     input_delay : int, default=0
-        Input delay ``nk``.
+        Input delay ``nk`` of every network.
     activation : {'tanh', 'logistic'}, default='tanh'
-        Hidden activation.
-    sweep_hidden : list of int, default=[3, 5, 7, 10]
-        Hidden sizes tried by the search for the best structure.
+        Hidden activation of every network.
+    best_n_hidden, best_n_output_lags, best_n_input_lags : int, default=7, 2, 16
+        Structure of the best recipe (:data:`cstrctl.narx.BEST_PARAMS`).
+    best_sample_time_multiple : int, default=25
+        The best model's sample time in data samples (25 x 0.2 s = 5 s); its k-step and
+        free-run errors are at that sample time.
+    best_loss : {'one_step', 'k_step', 'free_run'}, default='one_step'
+        Training loss of the best recipe.
+    sweep_hidden : list of int, default=[1, 2, 3, 5, 7, 10, 15]
+        Hidden sizes of the sweep (:func:`cstrctl.narx.hidden_size_sweep`) on the paper's
+        data and lags.
     sweep_output_lags, sweep_input_lags : list of int, default=[2]
-        Lags tried by the search.
+        Lags of the sweep (every pair is tried).
     """
 
     n_hidden: int = 7
@@ -152,16 +180,22 @@ class NetworkSection:
     n_input_lags: int = 2
     input_delay: int = 0
     activation: str = "tanh"
-    sweep_hidden: tuple = (3, 5, 7, 10)
+    best_n_hidden: int = 7
+    best_n_output_lags: int = 2
+    best_n_input_lags: int = 16
+    best_sample_time_multiple: int = 25
+    best_loss: str = "one_step"
+    sweep_hidden: tuple = (1, 2, 3, 5, 7, 10, 15)
     sweep_output_lags: tuple = (2,)
     sweep_input_lags: tuple = (2,)
 
     def __post_init__(self):
-        _int("network.n_hidden", self.n_hidden, 1)
-        _int("network.n_output_lags", self.n_output_lags, 1)
-        _int("network.n_input_lags", self.n_input_lags, 1)
+        for name in ("n_hidden", "n_output_lags", "n_input_lags", "best_n_hidden",
+                     "best_n_output_lags", "best_n_input_lags", "best_sample_time_multiple"):
+            _int(f"network.{name}", getattr(self, name), 1)
         _int("network.input_delay", self.input_delay, 0)
         _choice("network.activation", self.activation, ("tanh", "logistic"))
+        _choice("network.best_loss", self.best_loss, ("one_step", "k_step", "free_run"))
         _int_tuple("network.sweep_hidden", self.sweep_hidden)
         _int_tuple("network.sweep_output_lags", self.sweep_output_lags)
         _int_tuple("network.sweep_input_lags", self.sweep_input_lags)
@@ -169,31 +203,44 @@ class NetworkSection:
 
 @dataclass(frozen=True, kw_only=True)
 class TrainingSection:
-    """How the networks are trained.
+    """How the networks are trained (see :class:`cstrctl.narx.NARXModel`).
 
     Parameters
     ----------
-    sklearn_max_iter : int, default=300
+    sklearn_max_iter : int, default=200
         Iterations of scikit-learn's ``MLPRegressor`` (the initial fit).
-    lm_max_iter : int, default=100
-        Levenberg-Marquardt iterations refining the weights.
-    multi_step_horizon : int, default=0
-        Horizon of the multi-step (simulation-error) loss used for the best structure;
-        0 trains one-step-ahead only.
-    alpha : float, default=1e-6
+    lm_max_iter : int, default=200
+        Residual evaluations of the Levenberg-Marquardt refinement (MATLAB's ``trainlm``,
+        200 epochs).
+    alpha : float, default=1e-4
         Weight decay.
+    horizon : int, default=7
+        Window of the multi-step losses (``network.best_loss``), the controller's ``N2``.
+    window_stride : int, default=1
+        Spacing of the k-step windows (samples).
+    multistep_max_iter : int, default=100
+        Residual evaluations of the multi-step LM stage.
+    sweep_criterion : {'val_one_step', 'val_k_step', 'val_free_run'}, default='val_one_step'
+        Validation error that picks the sweep's best hidden size.
     """
 
-    sklearn_max_iter: int = 300
-    lm_max_iter: int = 100
-    multi_step_horizon: int = 0
-    alpha: float = 1e-6
+    sklearn_max_iter: int = 200
+    lm_max_iter: int = 200
+    alpha: float = 1e-4
+    horizon: int = 7
+    window_stride: int = 1
+    multistep_max_iter: int = 100
+    sweep_criterion: str = "val_one_step"
 
     def __post_init__(self):
         _int("training.sklearn_max_iter", self.sklearn_max_iter, 1)
         _int("training.lm_max_iter", self.lm_max_iter, 0)
-        _int("training.multi_step_horizon", self.multi_step_horizon, 0)
         _real("training.alpha", self.alpha, low=0)
+        _int("training.horizon", self.horizon, 1)
+        _int("training.window_stride", self.window_stride, 1)
+        _int("training.multistep_max_iter", self.multistep_max_iter, 0)
+        _choice("training.sweep_criterion", self.sweep_criterion,
+                ("val_one_step", "val_k_step", "val_free_run"))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -230,13 +277,15 @@ class ControllerSection:
         Control horizon (free moves), ``Nu <= N2``.
     rho : float, default=0.05
         Weight of the squared input moves.
-    method : str, default='L-BFGS-B'
+    method : str, default='gauss-newton'
         Optimiser of the NNMPC and the ideal NMPC (see
         :class:`~cstrctl.controllers.NNMPC`).
-    nnmpc_model : {'best', 'paper'}, default='best'
-        Which identified network the NNMPC predicts with.
-    bias_correction : bool, default=False
-        Offset-free correction of the NNMPC (output bias ``y(k) - yhat(k|k-1)``).
+    nnmpc_model : {'paper', 'best'}, default='paper'
+        Which identified network the NNMPC predicts with; ``'best'`` needs
+        ``network.best_sample_time_multiple = 1`` (the controller runs at the data's
+        sample time).
+    bias_correction : {'none', 'one-step', 'parallel'}, default='none'
+        Output-bias correction of the NNMPC (see :class:`~cstrctl.controllers.NNMPC`).
     pi_tau_c : float, default=2.0
         Closed-loop time constant (s) of the SIMC tuning of the PI controller.
     lmpc_operating_input : float, default=1.0
@@ -247,9 +296,9 @@ class ControllerSection:
     N2: int = 7
     Nu: int = 2
     rho: float = 0.05
-    method: str = "L-BFGS-B"
-    nnmpc_model: str = "best"
-    bias_correction: bool = False
+    method: str = "gauss-newton"
+    nnmpc_model: str = "paper"
+    bias_correction: str = "none"
     pi_tau_c: float = 2.0
     lmpc_operating_input: float = 1.0
 
@@ -267,9 +316,9 @@ class ControllerSection:
         _real("controller.rho", self.rho, low=0)
         _choice("controller.method", self.method,
                 ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab"))
-        _choice("controller.nnmpc_model", self.nnmpc_model, ("best", "paper"))
-        if not isinstance(self.bias_correction, bool):
-            _fail("controller.bias_correction", "true or false", self.bias_correction)
+        _choice("controller.nnmpc_model", self.nnmpc_model, ("paper", "best"))
+        _choice("controller.bias_correction", self.bias_correction,
+                ("none", "one-step", "parallel"))
         _real("controller.pi_tau_c", self.pi_tau_c, low=0, low_open=True)
         _real("controller.lmpc_operating_input", self.lmpc_operating_input, low=0)
 
@@ -310,6 +359,8 @@ class SeedSection:
         Training record (MATLAB's example: seed 0, 8000 samples).
     test_data : int, default=1
         Test record.
+    best_data : int, default=2
+        Record of the best recipe (:data:`cstrctl.narx.BEST_DATA`).
     training : int, default=0
         Network initialisation.
     scenarios : int, default=0
@@ -318,6 +369,7 @@ class SeedSection:
 
     data: int = 0
     test_data: int = 1
+    best_data: int = 2
     training: int = 0
     scenarios: int = 0
 
@@ -370,6 +422,11 @@ class RunConfig:
             if not isinstance(getattr(self, f.name), hints[f.name]):
                 raise ConfigError(f"`{f.name}` must be a {hints[f.name].__name__}; got "
                                   f"{type(getattr(self, f.name)).__name__}.")
+        if self.controller.nnmpc_model == "best" and self.network.best_sample_time_multiple != 1:
+            raise ConfigError(
+                "`controller.nnmpc_model` = 'best' needs `network.best_sample_time_multiple` "
+                "= 1 (the NNMPC runs at the data's sample time); got "
+                f"best_sample_time_multiple={self.network.best_sample_time_multiple}.")
 
     # ----------------------------------------------------------------- building
     @classmethod
@@ -418,15 +475,15 @@ class RunConfig:
     def quick(self):
         """The ``--quick`` variant: small enough to run in well under a minute.
 
-        Changes (documented in the README): 2000 training and 800 test samples, the
-        sweep reduced to hidden sizes 3 and 7, fewer training iterations (sklearn 100,
-        LM 30), every scenario cut to 40 s.
+        Changes (documented in the README): 3000 training samples, a 5000-sample test
+        record, 20000 samples for the best recipe, the sweep reduced to hidden sizes 3
+        and 7, fewer training iterations (sklearn 100, LM 50), every scenario cut to 40 s.
         """
         return self.replace(
-            data={"n_samples": 2000, "test_n_samples": 800},
+            data={"n_samples": 3000, "test_n_samples": 5000, "best_n_samples": 20_000},
             network={"sweep_hidden": (3, 7), "sweep_output_lags": (2,),
                      "sweep_input_lags": (2,)},
-            training={"sklearn_max_iter": 100, "lm_max_iter": 30},
+            training={"sklearn_max_iter": 100, "lm_max_iter": 50, "multistep_max_iter": 30},
             scenarios={"duration": 40.0})
 
 
@@ -610,13 +667,15 @@ class RunResult:
     steady_state_map : SteadyStateMap
     data, train, validation, test : IODataset
         The identification record, its time-ordered split, and the test record.
+    best_train, best_validation : IODataset
+        The record of the best recipe, split in time order.
     models : dict
         ``{structure: NARXModel}``; ``"paper"`` is the 4-7-1 network, ``"best"`` the best
-        structure of the search.
+        recipe of :func:`cstrctl.narx.fit_best_model`.
     identification : dict
-        ``{structure: validation result}`` (see :mod:`cstrctl.validation`).
-    sweep : object or None
-        The structure search (hidden-size sweep) result.
+        ``{structure: ValidationResult}`` (see :func:`cstrctl.validation.validate_model`).
+    sweep : cstrctl.narx.SweepResult or None
+        The hidden-size sweep.
     closed_loop : dict
         ``{scenario: {controller: ClosedLoopResult}}``.
     """
@@ -628,6 +687,8 @@ class RunResult:
     train: object = None
     validation: object = None
     test: object = None
+    best_train: object = None
+    best_validation: object = None
     models: dict = field(default_factory=dict)
     identification: dict = field(default_factory=dict)
     sweep: object = None
@@ -687,7 +748,15 @@ class _Progress:
 
 
 def _n_units(config):
-    return 1 + 2 + 1 + len(config.scenarios.names) * len(CONTROLLERS) + 1
+    return 1 + 3 + 1 + len(config.scenarios.names) * len(CONTROLLERS) + 1
+
+
+def _data_params(config):
+    """IdentificationConfig settings shared by every record of a run."""
+    d, p = config.data, config.plant
+    return {"dt": d.dt, "excitation": d.excitation, "hold_min": d.hold_min,
+            "hold_max": d.hold_max, "noise_std": d.noise_std, "params": p,
+            "u_min": p.u_min, "u_max": p.u_max}
 
 
 def stage_data(result, progress):
@@ -698,9 +767,7 @@ def stage_data(result, progress):
     c, seeds = result.config, result.config.seeds
     progress.stage("steady states, data")
     result.steady_state_map = SteadyStateMap.from_plant(CSTR(c.plant))
-    common = dict(dt=c.data.dt, excitation=c.data.excitation, hold_min=c.data.hold_min,
-                  hold_max=c.data.hold_max, noise_std=c.data.noise_std, params=c.plant,
-                  u_min=c.plant.u_min, u_max=c.plant.u_max)
+    common = _data_params(c)
     result.data = generate_identification_data(IdentificationConfig(
         n_samples=c.data.n_samples, seed=seeds.data, **common))
     result.train, result.validation = result.data.split(c.data.validation_fraction)
@@ -709,45 +776,78 @@ def stage_data(result, progress):
     progress.advance()
 
 
+def _common_params(config):
+    """NARXModel parameters every network of a run shares."""
+    net, tr = config.network, config.training
+    return {"input_delay": net.input_delay, "activation": net.activation, "alpha": tr.alpha,
+            "init_max_iter": tr.sklearn_max_iter, "max_nfev": tr.lm_max_iter}
+
+
 def stage_identification(result, progress):
-    """Fit the paper's network and search for the best structure."""
-    from cstrctl.narx import NARXModel
+    """Fit the paper's 4-7-1 network, sweep the hidden size, fit the best recipe.
+
+    Uses :func:`cstrctl.narx.fit_paper_model`, :func:`cstrctl.narx.hidden_size_sweep`
+    and :func:`cstrctl.narx.fit_best_model` with the run's settings.
+    """
+    import itertools
+
+    from cstrctl import narx
+    from cstrctl.data import IdentificationConfig, generate_identification_data
 
     c = result.config
-    net, tr = c.network, c.training
+    net, tr, seed = c.network, c.training, c.seeds.training
+    common = _common_params(c)
     progress.stage("NARX: paper network")
-    paper = NARXModel(n_output_lags=net.n_output_lags, n_input_lags=net.n_input_lags,
-                      input_delay=net.input_delay, hidden_layer_size=net.n_hidden,
-                      activation=net.activation, alpha=tr.alpha,
-                      init_max_iter=tr.sklearn_max_iter, max_nfev=tr.lm_max_iter,
-                      random_state=c.seeds.training)
-    result.models["paper"] = _quiet_fit(paper, result.train)
+    result.models["paper"] = _quiet(
+        narx.fit_paper_model, result.train, random_state=seed, hidden_layer_size=net.n_hidden,
+        n_output_lags=net.n_output_lags, n_input_lags=net.n_input_lags, **common)
     progress.advance()
-    progress.stage("NARX: structure search")
-    result.models["best"] = result.models["paper"]
+    progress.stage("NARX: hidden-size sweep")
+    result.sweep = _quiet(
+        narx.hidden_size_sweep, result.train, result.validation,
+        hidden_sizes=net.sweep_hidden,
+        lag_orders=tuple(itertools.product(net.sweep_output_lags, net.sweep_input_lags)),
+        k=c.validation.k_step, criterion=tr.sweep_criterion, random_state=seed, **common)
+    progress.advance()
+    progress.stage("NARX: best recipe")
+    record = generate_identification_data(IdentificationConfig(
+        n_samples=c.data.best_n_samples, seed=c.seeds.best_data, **_data_params(c)))
+    result.best_train, result.best_validation = record.split(c.data.validation_fraction)
+    result.models["best"] = _quiet(
+        narx.fit_best_model, result.best_train, random_state=seed,
+        hidden_layer_size=net.best_n_hidden, n_output_lags=net.best_n_output_lags,
+        n_input_lags=net.best_n_input_lags, sample_time_multiple=net.best_sample_time_multiple,
+        loss=net.best_loss, horizon=tr.horizon, window_stride=tr.window_stride,
+        multistep_max_nfev=tr.multistep_max_iter, **common)
     progress.advance()
 
 
-def _quiet_fit(model, data):
-    """Fit without ConvergenceWarnings on the console (they are reported in the summary)."""
+def _quiet(function, *args, **kwargs):
+    """Call a fitting function without ConvergenceWarnings on the console."""
     import warnings
 
     from sklearn.exceptions import ConvergenceWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        return model.fit(data)
+        return function(*args, **kwargs)
 
 
 def stage_validation(result, progress):
-    """One-step, k-step and free-run predictions and the correlation tests, every record."""
+    """One-step, k-step and free-run predictions and the correlation tests, every record.
+
+    Each model is validated on its own training and validation blocks and on the common
+    test record (resampled to the model's sample time when it is coarser).
+    """
     from cstrctl.validation import validate_model
 
     progress.stage("validation")
     v = result.config.validation
-    records = {"training": result.train, "validation": result.validation,
-               "test": result.test}
+    own = {"paper": (result.train, result.validation),
+           "best": (result.best_train, result.best_validation)}
     for name, model in result.models.items():
+        train, validation = own[name]
+        records = {"training": train, "validation": validation, "test": result.test}
         result.identification[name] = validate_model(model, records, k=v.k_step,
                                                      max_lag=v.max_lag)
     progress.advance()
@@ -831,6 +931,11 @@ def summary_dict(result):
             "passed"}}}},
          "closed_loop": {SCENARIO: {CONTROLLER: {"iae", "ise", "tv_u", "max_overshoot",
             "u_min", "u_max", "failed_steps", "solve_ms_median", "solve_ms_p95", ...}}},
+
+    ``max_overshoot`` is the largest overshoot in percent of the setpoint step over the
+    ``n_steps`` segments whose step exceeds the settling band, 0 when there is none (a
+    pure regulation scenario). Undefined values (a settling time that never came) are
+    ``null``.
          "config": ..., "metadata": ...}
     """
     ident = {}
@@ -858,7 +963,10 @@ def summary_dict(result):
             closed[name][controller] = {
                 "label": res.controller, "iae": _finite(m.iae), "ise": _finite(m.ise),
                 "itae": _finite(m.itae), "tv_u": _finite(m.tv_u),
-                "max_overshoot": _finite(m.max_overshoot),
+                # percent of the step; a scenario without setpoint steps has none: 0
+                "max_overshoot": float(m.max_overshoot) if math.isfinite(m.max_overshoot)
+                else 0.0,
+                "n_steps": sum(math.isfinite(seg.overshoot) for seg in m.segments),
                 "max_settling_time": _finite(m.max_settling_time),
                 "max_abs_offset": _finite(m.max_abs_offset),
                 "time_on_bound": _finite(m.time_on_bound),
@@ -866,8 +974,12 @@ def summary_dict(result):
                 "failed_steps": int(m.n_failed),
                 "solve_ms_median": _finite(m.solve_ms_median),
                 "solve_ms_p95": _finite(m.solve_ms_p95)}
-    return {"identification": ident, "closed_loop": closed, "config": result.config.to_dict(),
-            "metadata": result.metadata}
+    out = {"identification": ident, "closed_loop": closed}
+    if result.sweep is not None:
+        out["hidden_size_sweep"] = result.sweep.to_dict()
+    out["config"] = result.config.to_dict()
+    out["metadata"] = result.metadata
+    return out
 
 
 def _structure(model):

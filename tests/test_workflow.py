@@ -186,10 +186,11 @@ def _pdf_pages(path):
 
 
 def expected_pages(config):
-    """Title, configuration, steady-state map, data; identification pages; two pages per
-    scenario (figures 7-8 and all controllers); the closed-loop metrics table."""
-    return 4 + len(workflow.identification_page_names(config)) \
-        + 2 * len(config.scenarios.names) + 1
+    """Title, configuration, steady-state map, data (figure 2), hidden-size sweep; per
+    structure (paper, best) one-step (figures 4-5), k-step, free-run and correlation
+    pages; identification and Billings tables; per scenario figures 7-8 and every
+    controller; the closed-loop metrics table."""
+    return 5 + 2 * 4 + 2 + 2 * len(config.scenarios.names) + 1
 
 
 @pytest.fixture(scope="module")
@@ -230,7 +231,8 @@ def test_quick_run_pdf_and_figures(quick_run):
     out, _ = quick_run
     summary = json.loads((out / "summary.json").read_text())
     n_pages = expected_pages(RunConfig().quick())
-    assert summary["report"]["n_pages"] == n_pages
+    assert n_pages == 24
+    assert summary["report"]["n_pages"] == n_pages == len(summary["report"]["pages"])
     if shutil.which("pdfinfo"):
         assert _pdf_pages(out / "report.pdf") == n_pages
     pngs = sorted(p.name for p in out.glob("*.png"))
