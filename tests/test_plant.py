@@ -303,6 +303,16 @@ class TestSimulate:
         np.testing.assert_array_equal(ours[0], x0)
         np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-8)
 
+    @pytest.mark.slow
+    def test_whole_training_record_matches_reference(self, plant):
+        # the 8000-sample MATLAB record: errors must not accumulate over 1600 s
+        from cstrctl.excitation import random_steps
+
+        u = random_steps(8000, 0.2, rng=0)
+        x0 = plant.steady_states(1.0)[0].x
+        np.testing.assert_allclose(plant.simulate(x0, u, 0.2),
+                                   reference_simulation(plant, x0, u, 0.2), rtol=0, atol=1e-8)
+
     def test_long_constant_stretch_matches_reference(self, plant):
         x0 = np.array([5.0, 15.0])
         u = np.full(200, 3.7)
