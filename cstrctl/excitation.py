@@ -157,6 +157,8 @@ def prbs(n_samples, dt, *, u_min=0.0, u_max=4.0, clock=1.0, n_bits=10, rng=None)
     u_min, u_max = _check_bounds("u_min", u_min, "u_max", u_max)
     clock = check_finite_positive("clock", clock)
     n_bits = check_int("n_bits", n_bits, minimum=2)
+    if n_bits > 32:  # the largest register with known taps in scipy.signal.max_len_seq
+        raise ValueError(f"`n_bits` must be an integer <= 32; got {n_bits}.")
     rng = check_rng(rng)
     per_bit = max(round(clock / dt), 1)
     state = rng.integers(0, 2, n_bits)
