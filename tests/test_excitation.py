@@ -216,6 +216,7 @@ ERRORS = [
     (lambda: aprbs(10, DT, levels=3), TypeError, "levels"),
     (lambda: prbs(10, DT, clock=0.0), ValueError, "`clock`"),
     (lambda: prbs(10, DT, n_bits=1), ValueError, "`n_bits`"),
+    (lambda: prbs(10, DT, n_bits=33), ValueError, "`n_bits` must be an integer <= 32"),
     (lambda: prbs(10, DT, u_min=4.0, u_max=0.0), ValueError, "`u_min`"),
     (lambda: prbs(10, -DT), ValueError, "`dt`"),
     (lambda: prbs(10, DT, rng=[1]), TypeError, "`rng`"),
