@@ -17,6 +17,18 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0"
 
-__all__ = ["CSTR", "CSTRParams", "ClosedLoopResult", "CorrelationTestResult", "Scenario",
-           "SteadyState", "ValidationResult", "__version__", "correlation_tests",
-           "fit_statistics", "run_closed_loop", "scenario", "validate_model"]
+__all__ = ["CSTR", "CSTRParams", "ClosedLoopResult", "CorrelationTestResult", "NARXModel",
+           "NARXRegressor", "Scenario", "SteadyState", "ValidationResult", "__version__",
+           "correlation_tests", "fit_best_model", "fit_paper_model", "fit_statistics",
+           "run_closed_loop", "scenario", "validate_model"]
+
+#: Names served lazily from cstrctl.narx, so that `import cstrctl` does not import sklearn.
+_NARX_EXPORTS = ("NARXModel", "NARXRegressor", "fit_best_model", "fit_paper_model")
+
+
+def __getattr__(name):
+    if name in _NARX_EXPORTS:
+        from cstrctl import narx
+
+        return getattr(narx, name)
+    raise AttributeError(f"module 'cstrctl' has no attribute {name!r}")

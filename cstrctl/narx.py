@@ -429,6 +429,17 @@ class NARXModel(BaseEstimator):
         improvement.
     validation_fraction : float, default=0.25
     n_iter_no_change : int, default=10
+    validation_metric : {'loss', 'free_run'}, default='loss'
+        What early stopping watches: the training loss's kind on the validation block,
+        or the free-run (simulation) error of the validation block (each continuous part
+        simulated from its measured initial outputs). With ``'free_run'`` and
+        ``loss='one_step'`` the one-step LM runs at this layer so it can be watched.
+    difference_inputs : bool, default=False
+        Feed the network ``y(t), y(t) - y(t-1), ..., y(t-na+2) - y(t-na+1)`` instead of
+        the raw output lags (a fixed linear change of coordinates: the same model class,
+        better-conditioned standardised inputs).
+    predict_increment : bool, default=False
+        The network predicts ``y(t+1) - y(t)`` (a linear skip term ``y(t)`` is added).
 
     Attributes
     ----------
@@ -462,7 +473,8 @@ class NARXModel(BaseEstimator):
                  hidden_layer_size=7, activation="tanh", alpha=1e-4, loss="one_step",
                  horizon=7, window_stride=1, sample_time_multiple=1, init_max_iter=200,
                  max_nfev=200, multistep_max_nfev=100, tol=1e-8, early_stopping=False,
-                 validation_fraction=0.25, n_iter_no_change=10, difference_inputs=False,
+                 validation_fraction=0.25, n_iter_no_change=10, validation_metric="loss",
+                 difference_inputs=False,
                  predict_increment=False, random_state=None):
         self.n_output_lags = n_output_lags
         self.n_input_lags = n_input_lags
@@ -481,6 +493,7 @@ class NARXModel(BaseEstimator):
         self.early_stopping = early_stopping
         self.validation_fraction = validation_fraction
         self.n_iter_no_change = n_iter_no_change
+        self.validation_metric = validation_metric
         self.difference_inputs = difference_inputs
         self.predict_increment = predict_increment
         self.random_state = random_state
@@ -516,6 +529,9 @@ class NARXModel(BaseEstimator):
         check_int("window_stride", self.window_stride, minimum=1)
         check_int("sample_time_multiple", self.sample_time_multiple, minimum=1)
         check_int("multistep_max_nfev", self.multistep_max_nfev, minimum=0)
+        if self.validation_metric not in ("loss", "free_run"):
+            raise ValueError("`validation_metric` must be 'loss' or 'free_run'; "
+                             f"got {self.validation_metric!r}.")
         for name in ("difference_inputs", "predict_increment"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise TypeError(f"`{name}` must be a bool; got {getattr(self, name)!r}.")
@@ -553,6 +569,8 @@ class NARXModel(BaseEstimator):
         n_val = round(self.validation_fraction * y.size) if self.early_stopping else 0
         n_tr = y.size - n_val
         multi = self.loss != "one_step"
+        # one-step LM at the model level, to early-stop it on the free-run error
+        model_level = multi or (self.early_stopping and self.validation_metric == "free_run")
         h = self.horizon if multi else 1
         need = max_lag + h
         if n_tr < need or (n_val and n_val < need):
@@ -573,11 +591,13 @@ class NARXModel(BaseEstimator):
             X = X @ transform
         n_tr_rows = int(np.sum(rows_t < n_tr))
         reg = self._make_regressor(early_stopping=False)
-        if n_val and not multi:
+        if model_level and not multi:
+            reg.set_params(max_nfev=0)  # MLP init only; LM below
+        elif n_val and not multi:
             # the regressor's validation block is its last rows: the record's last n_val
             reg.set_params(early_stopping=True,
                            validation_fraction=(target.size - n_tr_rows) / target.size)
-        if multi and n_val:
+        if model_level and n_val:
             X_fit, t_fit = X[:n_tr_rows], target[:n_tr_rows]
         else:
             X_fit, t_fit = X, target
@@ -585,7 +605,9 @@ class NARXModel(BaseEstimator):
         result = reg.optimize_result_
         self.regressor_ = reg
         if multi and self.multistep_max_nfev:
-            result = self._fit_multistep(u, y, n_tr, max_lag, seg)
+            result = self._fit_multistep(u, y, n_tr, max_lag, seg, h, self.multistep_max_nfev)
+        elif model_level and self.max_nfev:
+            result = self._fit_multistep(u, y, n_tr, max_lag, seg, 1, self.max_nfev)
         self.dt_ = float(data_dt * m)
         self.data_dt_ = float(data_dt)
         self.max_lag_ = max_lag
@@ -593,15 +615,14 @@ class NARXModel(BaseEstimator):
         self.n_train_samples_ = int(n_tr)
         return self
 
-    def _windows(self, n_first, n_stop, max_lag, seg):
+    def _windows(self, n_first, n_stop, max_lag, seg, h):
         """Window starts within samples [n_first, n_stop) for the multi-step loss.
 
         A window lies inside one continuous segment and starts ``max_lag`` samples after
         the segment's start.
         """
-        h = self.horizon
         lo = max(n_first, max_lag)
-        step = h if self.loss == "free_run" else self.window_stride
+        step = {"free_run": h, "k_step": self.window_stride}.get(self.loss, 1)
         seg_start, seg_stop = seg
         starts = []
         for a in np.unique(seg_start[lo:n_stop]):
@@ -610,11 +631,11 @@ class NARXModel(BaseEstimator):
             starts.append(np.arange(first, stop - h + 1, step))
         return np.concatenate(starts) if starts else np.zeros(0, dtype=int)
 
-    def _fit_multistep(self, u, y, n_tr, max_lag, seg):
-        na, h = self.n_output_lags, self.horizon
+    def _fit_multistep(self, u, y, n_tr, max_lag, seg, h, max_nfev):
+        na = self.n_output_lags
         net0 = self._fitted_net()
         U = input_features(u, self.n_input_lags, self.input_delay)
-        starts = self._windows(0, n_tr, max_lag, seg)
+        starts = self._windows(0, n_tr, max_lag, seg, h)
         if starts.size == 0:
             raise ValueError(f"too few samples: no window of horizon {h} fits in a "
                              "continuous training segment.")
@@ -633,8 +654,10 @@ class NARXModel(BaseEstimator):
             return S.reshape(n_res, -1) * w
 
         validation = None
-        vstarts = self._windows(n_tr, y.size, max_lag, seg) if n_tr < y.size else ()
-        if len(vstarts):
+        vstarts = self._windows(n_tr, y.size, max_lag, seg, h) if n_tr < y.size else ()
+        if n_tr < y.size and self.validation_metric == "free_run":
+            validation = self._free_run_validation(net0, u, y, U, n_tr, max_lag, seg)
+        elif len(vstarts):
             vtarget = y[vstarts[:, None] + np.arange(h)]
 
             def validation(th):
@@ -646,10 +669,32 @@ class NARXModel(BaseEstimator):
         result = levenberg_marquardt(
             residuals, jacobian, net0.theta, n_data_residuals=n_res, alpha=self.alpha,
             weight_mask=_net.weight_mask(n_in, self.hidden_layer_size),
-            max_nfev=self.multistep_max_nfev, tol=self.tol, validation=validation,
+            max_nfev=max_nfev, tol=self.tol, validation=validation,
             n_iter_no_change=self.n_iter_no_change, what="the multi-step windows")
         self.regressor_._set_weights(result.x, n_in)
         return result
+
+    def _free_run_validation(self, net0, u, y, U, n_tr, max_lag, seg):
+        """MSE (standardised) of free runs over each continuous part of the validation."""
+        parts = []
+        for a in np.unique(seg[0][n_tr:]):
+            first = max(n_tr, int(a) + max_lag)
+            stop = int(seg[1][a])
+            if stop > first:
+                parts.append((first, stop))
+
+        def validation(th):
+            net = net0.with_theta(th)
+            sq, count = 0.0, 0
+            for first, stop in parts:
+                pred, _ = rollout(net, y, U, np.array([first]), stop - first,
+                                  self.n_output_lags)
+                e = (pred[0] - y[first:stop]) / net0.y_scale
+                sq += float(e @ e)
+                count += e.size
+            return sq / max(count, 1)
+
+        return validation
 
     # ------------------------------------------------------------- prediction
     def _fitted_net(self):

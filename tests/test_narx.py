@@ -380,3 +380,50 @@ def test_segments_are_not_straddled(record):
     n_windows = 2 * np.arange(2, 300 - 5 + 1, 4).size
     n_weights = 2 * (4 + 1)
     assert multi.optimize_result_.fun.size == n_windows * 5 + n_weights
+
+
+def test_one_step_early_stopped_on_free_run(record):
+    u, y = record
+    model = NARXModel(hidden_layer_size=3, random_state=0, max_nfev=30, early_stopping=True,
+                      validation_metric="free_run", n_iter_no_change=5).fit(u, y, dt=1.0)
+    res = model.optimize_result_
+    assert res.validation_loss[res.best_iter] == pytest.approx(res.validation_loss.min())
+    # the reported best validation loss is the free-run MSE of the validation block
+    m, n_tr = model.max_lag_, model.n_train_samples_
+    sim = model.simulate(u[n_tr - m:], y[n_tr - m:n_tr])
+    e = (sim[m:] - y[n_tr:]) / model.regressor_.y_scale_
+    assert float(np.mean(e * e)) == pytest.approx(res.validation_loss.min(), rel=1e-9)
+
+
+def test_sweep_table_and_plot(record, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from cstrctl.data import IODataset
+    from cstrctl.narx import SweepResult, hidden_size_sweep
+
+    u, y = record
+    train = IODataset(u=u[:450], y=y[:450], dt=1.0)
+    val = IODataset(u=u[450:], y=y[450:], dt=1.0)
+    result = hidden_size_sweep(train, val, hidden_sizes=[1, 3], lag_orders=[(1, 1), (2, 2)],
+                               max_nfev=20)
+    assert len(result.rows) == 4
+    assert result.best["hidden_layer_size"] in (1, 3)
+    assert "best by val_one_step" in result.summary()
+    assert result.plot().get_xlabel() == "hidden units"
+    result.save(tmp_path / "sweep.json")
+    assert SweepResult.load(tmp_path / "sweep.json").rows == result.rows
+
+
+def test_cli_fit_prints_summary_and_writes_a_model(tmp_path, record, capsys):
+    from cstrctl.cli import main
+    from cstrctl.data import IODataset
+
+    u, y = record
+    IODataset(u=u, y=y, dt=1.0).save(tmp_path / "train.npz")
+    out = tmp_path / "model.npz"
+    assert main(["fit", "--data", str(tmp_path / "train.npz"), "--out", str(out),
+                 "--hidden", "2", "--test", str(tmp_path / "train.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "one-step" in text and "free run" in text and "persist 7" in text
+    assert NARXModel.load(out).hidden_layer_size == 2
