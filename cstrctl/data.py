@@ -7,7 +7,7 @@ import itertools
 import json
 import numbers
 import os
-import tempfile
+import uuid
 import zipfile
 from dataclasses import dataclass, field
 
@@ -173,7 +173,9 @@ class IODataset:
         if self.x is not None:
             arrays["x"] = self.x
         folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".npz")
+        # not tempfile.mkstemp: its files are private (0600); this one gets the umask's mode
+        tmp = os.path.join(folder, f".tmp-{uuid.uuid4().hex}.npz")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez(fh, **arrays)
