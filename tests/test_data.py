@@ -343,6 +343,13 @@ class TestSaveLoad:
             header = json.loads(str(npz["header"]))
         assert header["format"] == "cstrctl.IODataset" and header["format_version"] == 1
 
+    def test_file_mode_like_a_plain_open(self, tmp_path, standard):
+        standard.save(tmp_path / "mine.npz")
+        with open(tmp_path / "plain", "wb"):
+            pass
+        mode = os.stat(tmp_path / "mine.npz").st_mode & 0o777
+        assert mode == os.stat(tmp_path / "plain").st_mode & 0o777
+
     def test_overwrite(self, tmp_path):
         path = tmp_path / "d.npz"
         small_dataset(10).save(path)
