@@ -12,8 +12,9 @@ import functools
 import math
 import os
 
-__all__ = ["Report", "TeXNotFoundError", "check_tex", "notebook_pdfs", "run_report",
-           "structure_text", "table_figure", "text_figure", "write_png"]
+__all__ = ["COLOURS", "Report", "TeXNotFoundError", "check_tex", "closed_loop_figure",
+           "controller_labels", "notebook_pdfs", "run_report", "structure_text",
+           "table_figure", "text_figure", "write_png"]
 
 #: Page size of text and table pages (inches, A4 landscape).
 PAGE_SIZE = (11.69, 8.27)
@@ -243,7 +244,26 @@ def controller_labels(config, models=None):
             "open-loop": "without controller (w1 held at u(-1))"}
 
 
-def _closed_loop_figure(scenario, runs, names, title, labels, measured):
+def closed_loop_figure(scenario, runs, names, title, labels, measured=False):
+    """Output, input and level of several runs of one scenario, one colour per controller.
+
+    Parameters
+    ----------
+    scenario : str
+    runs : dict
+        ``{controller: ClosedLoopResult}``.
+    names : sequence of str
+        Controllers to draw, in order (the first also draws the reference).
+    title : str
+    labels : dict
+        Legend label per controller (:func:`controller_labels`); None keeps the run's.
+    measured : bool, default=False
+        Keep the noisy measured outputs.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=PAGE_SIZE, layout="constrained",
@@ -280,7 +300,7 @@ def _closed_loop_pages(report, scenario, runs, labels):
         present = tuple(n for n in names if n in runs)
         if present:
             report.add(f"closed-loop-{scenario}-{key}", functools.partial(
-                _closed_loop_figure, scenario, runs, present, title, labels, measured))
+                closed_loop_figure, scenario, runs, present, title, labels, measured))
 
 
 def _metrics_table(result):

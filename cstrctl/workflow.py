@@ -38,6 +38,7 @@ __all__ = [
     "SteadyStateMap",
     "TrainingSection",
     "ValidationSection",
+    "execute",
     "git_commit",
     "load_config",
     "make_controllers",
@@ -694,6 +695,49 @@ class RunResult:
     sweep: object = None
     closed_loop: dict = field(default_factory=dict)
 
+    def summary(self):
+        """Tables of the identification errors and of the closed-loop metrics."""
+        lines = []
+        if self.identification:
+            lines.append(f"{'structure':<10}{'record':<12}{'1-step':>9}{'k-step':>9}"
+                         f"{'free run':>10}  Billings (test)")
+            for name, val in self.identification.items():
+                for record in val.datasets:
+                    tests = val.correlation[record]
+                    lines.append(
+                        f"{name:<10}{record:<12}"
+                        + "".join(f"{val.statistics(record, kind).nrmse:>9.4f}"
+                                  for kind in ("one_step", "k_step"))
+                        + f"{val.statistics(record, 'free_run').nrmse:>10.4f}  "
+                        + (f"{len(tests) - len(tests.failed)}/{len(tests)} passed"
+                           if record == "test" else ""))
+            lines.append("")
+        if self.closed_loop:
+            lines.append(f"{'scenario':<13}{'controller':<11}{'IAE':>9}{'ISE':>9}{'TV(u)':>8}"
+                         f"{'overshoot %':>12}{'failed':>7}{'ms/step':>9}")
+            for scenario, runs in self.closed_loop.items():
+                for name, res in runs.items():
+                    m = res.metrics()
+                    lines.append(f"{scenario:<13}{name:<11}{m.iae:>9.3f}{m.ise:>9.3f}"
+                                 f"{m.tv_u:>8.2f}{m.max_overshoot:>12.2f}{m.n_failed:>7}"
+                                 f"{m.solve_ms_median:>9.3f}")
+        return "\n".join(lines)
+
+    def plot(self, scenario, controllers=None):
+        """Every controller (or the named ones) on one scenario: output, input, level.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from cstrctl import reports
+
+        runs = self.closed_loop[scenario]
+        names = tuple(runs) if controllers is None else tuple(controllers)
+        return reports.closed_loop_figure(
+            scenario, runs, names, "every controller" if controllers is None else
+            ", ".join(names), reports.controller_labels(self.config, self.models))
+
 
 # ----------------------------------------------------------------------- metadata
 def run_metadata():
@@ -997,6 +1041,44 @@ def build_report(result):
     return reports.run_report(result)
 
 
+def execute(config=None, *, progress=False):
+    """Run every stage and return the :class:`RunResult`, writing nothing.
+
+    Parameters
+    ----------
+    config : RunConfig, optional
+    progress : bool, default=False
+        Show a progress bar.
+
+    Returns
+    -------
+    RunResult
+    """
+    config = RunConfig() if config is None else config
+    if not isinstance(config, RunConfig):
+        raise TypeError(f"`config` must be a RunConfig; got {type(config).__name__}.")
+    result = RunResult(config=config, metadata=run_metadata())
+    bar = _Progress(_n_units(config), bool(progress))
+    try:
+        _run_stages(result, bar)
+    finally:
+        bar.close()
+    return result
+
+
+def _run_stages(result, bar):
+    """Every stage of :data:`STAGES` in order, timed into ``result.metadata``."""
+    import sys
+    import time
+
+    timings = result.metadata.setdefault("timings_s", {})
+    module = sys.modules[__name__]  # looked up at call time (tests replace stages)
+    for stage in STAGES:
+        start = time.perf_counter()
+        getattr(module, stage)(result, bar)
+        timings[stage.removeprefix("stage_")] = round(time.perf_counter() - start, 3)
+
+
 def run(config=None, out_dir="reports", *, quick=False, progress=None):
     """Run the whole workflow and write ``report.pdf``, ``summary.json`` and PNG figures.
 
@@ -1038,11 +1120,7 @@ def run(config=None, out_dir="reports", *, quick=False, progress=None):
     bar = _Progress(_n_units(config), bool(progress))
     tmp = tempfile.mkdtemp(prefix=".cstrctl-run-", dir=out_dir)
     try:
-        module = sys.modules[__name__]
-        for stage in STAGES:
-            start = time.perf_counter()
-            getattr(module, stage)(result, bar)
-            timings[stage.removeprefix("stage_")] = round(time.perf_counter() - start, 3)
+        _run_stages(result, bar)
         bar.stage("report")
         start = time.perf_counter()
         report = build_report(result)
