@@ -386,9 +386,10 @@ def test_save_load_round_trip_property(tmp_path, data, n, dt, with_x, metadata):
     path = tmp_path / "prop.npz"
     ds.save(path)
     assert_same_dataset(IODataset.load(path), ds)
-    train, val = ds.split() if n >= 2 else (ds, None)
-    if val is not None:
+    if round(0.25 * n) >= 1:  # n >= 3
+        train, val = ds.split()
         np.testing.assert_array_equal(np.concatenate([train.u, val.u]), ds.u)
+        assert val.n_samples == round(0.25 * n)
 
 
 def write_random_bytes(path):
