@@ -423,11 +423,38 @@ class RunConfig:
             if not isinstance(getattr(self, f.name), hints[f.name]):
                 raise ConfigError(f"`{f.name}` must be a {hints[f.name].__name__}; got "
                                   f"{type(getattr(self, f.name)).__name__}.")
+        self._check_record_lengths()
         if self.controller.nnmpc_model == "best" and self.network.best_sample_time_multiple != 1:
             raise ConfigError(
                 "`controller.nnmpc_model` = 'best' needs `network.best_sample_time_multiple` "
                 "= 1 (the NNMPC runs at the data's sample time); got "
                 f"best_sample_time_multiple={self.network.best_sample_time_multiple}.")
+
+    def _check_record_lengths(self):
+        """Every record must be long enough for the validation of the model it tests."""
+        d, net, v = self.data, self.network, self.validation
+        need_corr = 4 * (v.max_lag + 1)  # cstrctl.validation's minimum for the tests
+        models = {"paper": (1, max(net.n_output_lags, net.n_input_lags + net.input_delay)),
+                  "best": (net.best_sample_time_multiple,
+                           max(net.best_n_output_lags,
+                               net.best_n_input_lags + net.input_delay))}
+        records = {"paper": (("data.n_samples", d.n_samples),
+                             ("data.test_n_samples", d.test_n_samples)),
+                   "best": (("data.best_n_samples", d.best_n_samples),
+                            ("data.test_n_samples", d.test_n_samples))}
+        for name, (multiple, max_lag) in models.items():
+            for key, n in records[name]:
+                blocks = [n] if key == "data.test_n_samples" else [
+                    round(n * (1 - d.validation_fraction)), round(n * d.validation_fraction)]
+                shortest = min(blocks) // multiple
+                need = max_lag + max(need_corr, v.k_step)
+                if shortest < need:
+                    raise ConfigError(
+                        f"`{key}` = {n} is too short to validate the {name} model: its "
+                        f"shortest block has {shortest} samples at the model's sample time "
+                        f"({multiple} x data.dt), and max_lag_ {max_lag} plus "
+                        f"4 (validation.max_lag + 1) = {need_corr} correlation samples need "
+                        f"{need}.")
 
     # ----------------------------------------------------------------- building
     @classmethod

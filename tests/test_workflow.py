@@ -59,6 +59,8 @@ def test_config_is_frozen():
     ("[plant]\nCb1 = -1\n", r"`plant.Cb1` must be a finite number > 0"),
     ("[data]\nn_samples = 10\n", r"`data.n_samples` must be an integer >= 200"),
     ("[data]\nvalidation_fraction = 1.5\n", r"`data.validation_fraction` must be"),
+    ("[data]\ntest_n_samples = 2000\n", r"`data.test_n_samples` = 2000 is too short"),
+    ("[controller]\nnnmpc_model = \"best\"\n", r"needs `network.best_sample_time_multiple`"),
     ("[network]\nsweep_hidden = 7\n", r"`network.sweep_hidden` must be a list"),
     ("[network]\nsweep_hidden = [0]\n", r"`network.sweep_hidden` must be an integer >= 1"),
     ("[scenarios]\nnames = [\"nope\"]\n", r"`scenarios.names` must be one of"),
