@@ -11,7 +11,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
 
-__all__ = ["levenberg_marquardt"]
+__all__ = ["SOLVERS", "levenberg_marquardt"]
+
+#: ``'minpack'``: scipy's ``least_squares(method='lm')`` (QR of the full Jacobian);
+#: ``'normal'``: Levenberg-Marquardt on the normal equations, as MATLAB's ``trainlm``.
+SOLVERS = ("minpack", "normal")
 
 
 class _EarlyStop(Exception):
@@ -20,7 +24,7 @@ class _EarlyStop(Exception):
 
 def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=0.0,
                         weight_mask=None, max_nfev=200, tol=1e-8, validation=None,
-                        n_iter_no_change=10, what="the data"):
+                        n_iter_no_change=10, what="the data", solver="minpack"):
     """Minimise ``0.5 * (||r(theta)||**2 + alpha * ||theta[weight_mask]||**2)`` by LM.
 
     Parameters
@@ -41,6 +45,15 @@ def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=
         accepted iterates without improvement.
     what : str
         How to name the data in the error message.
+    solver : {'minpack', 'normal'}
+        ``'minpack'`` calls ``scipy.optimize.least_squares(method='lm')``, which
+        factorises the full ``m x n`` Jacobian (unblocked QR) at every iteration.
+        ``'normal'`` is the Levenberg-Marquardt iteration of Hagan and Menhaj (1994)
+        (MATLAB's ``trainlm``): ``(J^T J + mu I) dx = -J^T r`` solved by Cholesky, with
+        ``mu`` divided by 10 after a successful step and multiplied by 10 after a
+        failed one. Forming ``J^T J`` is one BLAS product, so it is much faster for tall
+        Jacobians with hundreds of parameters (squaring the condition number, as
+        ``trainlm`` does).
 
     Returns
     -------
@@ -94,8 +107,11 @@ def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=
         return J
 
     try:
-        res = least_squares(fun, theta0, jac=jac, method="lm", max_nfev=max_nfev,
-                            ftol=tol, xtol=tol, gtol=tol)
+        if solver == "normal":
+            res = _lm_normal(fun, jac, theta0, max_nfev=max_nfev, tol=tol)
+        else:
+            res = least_squares(fun, theta0, jac=jac, method="lm", max_nfev=max_nfev,
+                                ftol=tol, xtol=tol, gtol=tol)
     except _EarlyStop:
         x = state["x"]
         r = fun(x)
@@ -120,3 +136,55 @@ def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=
     res.validation_loss = np.asarray(state["val"])
     res.best_iter = state["best_iter"]
     return res
+
+
+def _lm_normal(fun, jac, x0, *, max_nfev, tol, mu=1e-3, mu_dec=0.1, mu_inc=10.0,
+               mu_max=1e10):
+    """Levenberg-Marquardt on the normal equations (Hagan and Menhaj 1994, ``trainlm``)."""
+    x = np.array(x0, dtype=float)
+    r = fun(x)
+    cost = 0.5 * float(r @ r)
+    nfev, njev = 1, 0
+    eye = np.eye(x.size)
+    g = None
+    status, message = 0, "The maximum number of function evaluations is exceeded."
+    while nfev < max_nfev:
+        J = jac(x)
+        njev += 1
+        g = J.T @ r
+        if np.max(np.abs(g)) <= tol:
+            status, message = 1, "`gtol` termination condition is satisfied."
+            break
+        H = J.T @ J
+        accepted = False
+        while nfev < max_nfev and mu <= mu_max:
+            try:
+                step = -np.linalg.solve(H + mu * eye, g)
+            except np.linalg.LinAlgError:
+                mu *= mu_inc
+                continue
+            x_new = x + step
+            r_new = fun(x_new)
+            nfev += 1
+            cost_new = 0.5 * float(r_new @ r_new)
+            if np.isfinite(cost_new) and cost_new < cost:
+                accepted = True
+                break
+            mu *= mu_inc
+        if not accepted:
+            if mu > mu_max:
+                status, message = 3, "`mu` exceeded its maximum: no decrease found."
+            break
+        reduction = cost - cost_new
+        x_change = float(np.linalg.norm(step))
+        x, r, cost = x_new, r_new, cost_new
+        mu = max(mu * mu_dec, 1e-20)
+        if reduction <= tol * cost:
+            status, message = 2, "`ftol` termination condition is satisfied."
+            break
+        if x_change <= tol * (tol + float(np.linalg.norm(x))):
+            status, message = 3, "`xtol` termination condition is satisfied."
+            break
+    return OptimizeResult(x=x, fun=r, cost=cost, nfev=nfev, njev=njev, status=status,
+                          success=status > 0, message=message,
+                          optimality=float(np.max(np.abs(g))) if njev else np.nan)

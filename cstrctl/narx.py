@@ -38,7 +38,7 @@ from sklearn.neural_network import MLPRegressor
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from cstrctl import _narx_net as _net
-from cstrctl._narx_lm import levenberg_marquardt
+from cstrctl._narx_lm import SOLVERS, levenberg_marquardt
 from cstrctl._narx_rollout import input_features, rollout
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 
@@ -207,6 +207,10 @@ class NARXRegressor(RegressorMixin, BaseEstimator):
         ``n_iter_no_change`` iterations without improvement.
     validation_fraction : float, default=0.25
     n_iter_no_change : int, default=10
+    solver : {'minpack', 'normal'}, default='minpack'
+        ``'minpack'``: :func:`scipy.optimize.least_squares` with ``method='lm'``;
+        ``'normal'``: the same Levenberg-Marquardt step on the normal equations
+        (MATLAB's ``trainlm``), much faster for many parameters and samples.
     random_state : int, RandomState instance or None, default=None
         Seeds the initial weights (passed to ``MLPRegressor``).
 
@@ -243,7 +247,8 @@ class NARXRegressor(RegressorMixin, BaseEstimator):
 
     def __init__(self, hidden_layer_size=7, *, activation="tanh", alpha=1e-4, scale=True,
                  init_max_iter=200, max_nfev=200, tol=1e-8, early_stopping=False,
-                 validation_fraction=0.25, n_iter_no_change=10, random_state=None):
+                 validation_fraction=0.25, n_iter_no_change=10, solver="minpack",
+                 random_state=None):
         self.hidden_layer_size = hidden_layer_size
         self.activation = activation
         self.alpha = alpha
@@ -254,6 +259,7 @@ class NARXRegressor(RegressorMixin, BaseEstimator):
         self.early_stopping = early_stopping
         self.validation_fraction = validation_fraction
         self.n_iter_no_change = n_iter_no_change
+        self.solver = solver
         self.random_state = random_state
 
     # ---- parameter checks (shared with NARXModel)
@@ -270,6 +276,8 @@ class NARXRegressor(RegressorMixin, BaseEstimator):
         check_int("init_max_iter", self.init_max_iter, minimum=1)
         check_int("max_nfev", self.max_nfev, minimum=0)
         check_int("n_iter_no_change", self.n_iter_no_change, minimum=1)
+        if self.solver not in SOLVERS:
+            raise ValueError(f"`solver` must be one of {SOLVERS}; got {self.solver!r}.")
         vf = self.validation_fraction
         if isinstance(vf, bool) or not isinstance(vf, numbers.Real) or not 0 < vf < 1:
             raise ValueError(f"`validation_fraction` must be a number in (0, 1); got {vf!r}.")
@@ -341,7 +349,8 @@ class NARXRegressor(RegressorMixin, BaseEstimator):
             result = levenberg_marquardt(
                 residuals, jacobian, theta, n_data_residuals=n_tr, alpha=self.alpha,
                 weight_mask=_net.weight_mask(n_in, n_h), max_nfev=self.max_nfev,
-                tol=self.tol, validation=validation, n_iter_no_change=self.n_iter_no_change)
+                tol=self.tol, validation=validation, n_iter_no_change=self.n_iter_no_change,
+                solver=self.solver)
             theta = result.x
             if not result.success:
                 warnings.warn(f"Levenberg-Marquardt did not converge: {result.message}",
@@ -440,6 +449,8 @@ class NARXModel(BaseEstimator):
         better-conditioned standardised inputs).
     predict_increment : bool, default=False
         The network predicts ``y(t+1) - y(t)`` (a linear skip term ``y(t)`` is added).
+    solver : {'minpack', 'normal'}, default='minpack'
+        LM implementation of every stage, see :class:`NARXRegressor`.
 
     Attributes
     ----------
@@ -474,8 +485,8 @@ class NARXModel(BaseEstimator):
                  horizon=7, window_stride=1, sample_time_multiple=1, init_max_iter=200,
                  max_nfev=200, multistep_max_nfev=100, tol=1e-8, early_stopping=False,
                  validation_fraction=0.25, n_iter_no_change=10, validation_metric="loss",
-                 difference_inputs=False,
-                 predict_increment=False, random_state=None):
+                 difference_inputs=False, predict_increment=False, solver="minpack",
+                 random_state=None):
         self.n_output_lags = n_output_lags
         self.n_input_lags = n_input_lags
         self.input_delay = input_delay
@@ -496,6 +507,7 @@ class NARXModel(BaseEstimator):
         self.validation_metric = validation_metric
         self.difference_inputs = difference_inputs
         self.predict_increment = predict_increment
+        self.solver = solver
         self.random_state = random_state
 
     # ---------------------------------------------------------------- fitting
@@ -519,7 +531,8 @@ class NARXModel(BaseEstimator):
             self.hidden_layer_size, activation=self.activation, alpha=self.alpha,
             init_max_iter=self.init_max_iter, max_nfev=self.max_nfev, tol=self.tol,
             early_stopping=early_stopping, validation_fraction=self.validation_fraction,
-            n_iter_no_change=self.n_iter_no_change, random_state=self.random_state)
+            n_iter_no_change=self.n_iter_no_change, solver=self.solver,
+            random_state=self.random_state)
 
     def _check_params(self):
         na, nb, nk = _check_lags(self.n_output_lags, self.n_input_lags, self.input_delay)
@@ -670,7 +683,8 @@ class NARXModel(BaseEstimator):
             residuals, jacobian, net0.theta, n_data_residuals=n_res, alpha=self.alpha,
             weight_mask=_net.weight_mask(n_in, self.hidden_layer_size),
             max_nfev=max_nfev, tol=self.tol, validation=validation,
-            n_iter_no_change=self.n_iter_no_change, what="the multi-step windows")
+            n_iter_no_change=self.n_iter_no_change, what="the multi-step windows",
+            solver=self.solver)
         self.regressor_._set_weights(result.x, n_in)
         return result
 

@@ -427,3 +427,16 @@ def test_cli_fit_prints_summary_and_writes_a_model(tmp_path, record, capsys):
     text = capsys.readouterr().out
     assert "one-step" in text and "free run" in text and "persist 7" in text
     assert NARXModel.load(out).hidden_layer_size == 2
+
+
+def test_normal_equation_solver_agrees_with_minpack():
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-1, 1, (300, 2))
+    y = np.tanh(1.5 * X[:, 0]) - 0.5 * X[:, 1] ** 2
+    a = NARXRegressor(3, random_state=0, max_nfev=400, solver="minpack").fit(X, y)
+    b = NARXRegressor(3, random_state=0, max_nfev=400, solver="normal").fit(X, y)
+    # same data, same start: both reach a fit of the same quality
+    ea = np.sqrt(np.mean((a.predict(X) - y) ** 2))
+    eb = np.sqrt(np.mean((b.predict(X) - y) ** 2))
+    assert eb == pytest.approx(ea, rel=0.2, abs=1e-4)
+    assert b.optimize_result_.nfev <= 400
