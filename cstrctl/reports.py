@@ -90,6 +90,9 @@ def table_figure(title, header, rows, *, notes=None, col_widths=None):
     ax.axis("off")
     cells = [[_fmt(v) for v in row] for row in rows] or [["-"] * len(header)]
     height = min(0.06, 0.95 / (len(cells) + 1))
+    if col_widths is not None:
+        total = float(sum(col_widths))
+        col_widths = [w / total for w in col_widths]
     table = ax.table(cellText=cells, colLabels=list(header), loc="upper center",
                      cellLoc="center", colWidths=col_widths)
     table.auto_set_font_size(False)
@@ -207,11 +210,11 @@ def _title_lines(result):
               "seeds           : " + ", ".join(f"{k} = {v}" for k, v in
                                                vars(seeds).items()), "",
               "package versions:"]
-    lines += [f"  {name:<14}{ver}" for name, ver in meta.get("versions", {}).items()]
+    lines += [f"  {name:<16}{ver}" for name, ver in meta.get("versions", {}).items()]
     timings = meta.get("timings_s", {})
     if timings:
         lines += ["", "stage timings (s):"]
-        lines += [f"  {name:<14}{sec:.1f}" for name, sec in timings.items()]
+        lines += [f"  {name:<16}{sec:.1f}" for name, sec in timings.items()]
     return lines
 
 
@@ -363,7 +366,7 @@ def _identification_tables(report, result):
     for name, val in result.identification.items():
         model = result.models[name]
         n_in = model.n_output_lags + model.n_input_lags
-        row = [f"{name} ({n_in}-{model.hidden_layer_size}-1)",
+        row = [f"{name} ({n_in}-{model.hidden_layer_size}-1, dt {model.dt_:g} s)",
                model.hidden_layer_size * (n_in + 2) + 1]
         for record in ("training", "validation", "test"):
             row += [val.statistics(record, kind).nrmse for kind, _ in _KINDS]
@@ -375,9 +378,11 @@ def _identification_tables(report, result):
     k = next(iter(result.identification.values())).k
     report.add("identification-statistics", functools.partial(
         table_figure, "Identification statistics: NRMSE = RMSE / std(y)", header, rows,
-        notes=f"NRMSE of one-step, {k}-step-ahead and free-run predictions on the training "
-              "block, the validation block (last 25 % of the record) and the separate test "
-              "record; 0 is perfect, 1 is no better than the mean. Billings: correlation "
+        col_widths=[2.4] + [1.0] * (len(header) - 1),
+        notes=f"NRMSE of one-step, {k}-step-ahead (k samples at each model's sample time dt) "
+              "and free-run predictions on each model's training block and validation block "
+              "(last 25 % of its record) and on the common test record; 0 is perfect, 1 is "
+              "no better than the mean. Billings: correlation "
               "tests passed (of 5 Billings-Voon + 2 Billings-Zhu) and the overall verdict at "
               "family-wise level 5 % (Bonferroni)."), png=False)
     first = next(iter(result.identification.values())).correlation["test"]
@@ -429,7 +434,7 @@ def run_report(result):
     """
     report = Report("cstrctl run report")
     report.add("title", functools.partial(text_figure, "cstrctl run report",
-                                          _title_lines(result)), png=False)
+                                          _title_lines(result), fontsize=11), png=False)
     report.add("configuration", functools.partial(text_figure, "Configuration",
                                                   _config_lines(result.config)), png=False)
     if result.steady_state_map is not None:
