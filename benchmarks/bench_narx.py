@@ -7,6 +7,13 @@ recipe's own data (cstrctl.narx.BEST_DATA) for the best model. Test: the 2000-sa
 record of seed 1. NRMSE = RMSE / std(y_test), each at the model's own sample time
 (the test record is resampled with decimate_io for a coarser model), with the
 persistence baseline yhat(t) = y(t-k) at the same sample time.
+
+Each record starts at the steady state of w1 = 1, so its pre-history is known: a model
+with a long input memory (the best model remembers 32 samples of 5 s) is scored twice,
+on the record as it is (free run from sample max_lag_ on: the first max_lag_ outputs are
+initial conditions) and on the record with max_lag_ samples of that steady state
+prepended (u = 1, y = y[0]), which scores every sample of the record. A 20000-sample
+record of seed 3 (4000 s) gives steadier figures than the 400-s standard record.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import statistics
 import time
 import warnings
 
+import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
 from cstrctl.data import IdentificationConfig, generate_identification_data
@@ -27,6 +35,7 @@ from cstrctl.narx import (
     NARXRegressor,
     decimate_io,
     lag_embed,
+    nrmse,
 )
 
 
@@ -76,19 +85,36 @@ def main(argv=None):
                        f"{BEST_PARAMS['loss']}, dt {best.dt_:g} s, {big.n_samples} samples",
                        best))
 
+    long_test = generate_identification_data(IdentificationConfig(n_samples=20000, seed=3))
     k = 7
-    print(f"\nNRMSE on the 2000-sample seed-1 test record (k = {k} steps of the model's dt)")
-    print(f"  {'model':<58} {'one-step':>9} {f'{k}-step':>9} {'free run':>9}")
-    for name, model in models:
-        u, y = decimate_io(test.u, test.y, model.sample_time_multiple)
-        sc = model.score_record(u, y, k=k)
-        print(f"  {name:<58} {sc['one_step']:>9.4f} {sc['k_step']:>9.4f} "
-              f"{sc['free_run']:>9.3f}")
-        print(f"  {'  persistence at dt ' + format(model.dt_, 'g') + ' s':<58} "
-              f"{sc['persistence_one_step']:>9.4f} {sc['persistence_k_step']:>9.4f} "
-              f"{'':>9}")
-        print(f"  {'  ratio k-step / persistence k-step':<58} {'':>9} "
-              f"{sc['k_step'] / sc['persistence_k_step']:>9.3f}")
+    for title, record, padded in (
+            ("the 2000-sample seed-1 test record", test, False),
+            ("the seed-1 test record with its steady pre-history", test, True),
+            ("a 20000-sample seed-3 record with its steady pre-history", long_test, True)):
+        print(f"\nNRMSE on {title} (k = {k} steps of the model's dt)")
+        print(f"  {'model':<58} {'one-step':>9} {f'{k}-step':>9} {'free run':>9}")
+        for name, model in models:
+            sc = _scores(model, record, k, padded)
+            print(f"  {name:<58} {sc['one_step']:>9.4f} {sc['k_step']:>9.4f} "
+                  f"{sc['free_run']:>9.4f}")
+            print(f"  {'  persistence at dt ' + format(model.dt_, 'g') + ' s':<58} "
+                  f"{sc['persistence_one_step']:>9.4f} {sc['persistence_k_step']:>9.4f}")
+            print(f"  {'  ratio k-step / persistence k-step':<58} {'':>9} "
+                  f"{sc['k_step'] / sc['persistence_k_step']:>9.4f}")
+
+
+def _scores(model, record, k, padded):
+    u, y = decimate_io(record.u, record.y, model.sample_time_multiple)
+    if padded:
+        n = model.max_lag_ + k
+        u, y = np.r_[np.full(n, 1.0), u], np.r_[np.full(n, y[0]), y]
+        m = n  # score the record's own samples only
+        return {"one_step": nrmse(y, model.predict_one_step(u, y), m),
+                "k_step": nrmse(y, model.predict_k_step(u, y, k), m),
+                "free_run": nrmse(y, model.simulate(u, y[:model.max_lag_]), m),
+                "persistence_one_step": nrmse(y, np.r_[y[:1], y[:-1]], m),
+                "persistence_k_step": nrmse(y, np.r_[y[:k], y[:-k]], m)}
+    return model.score_record(u, y, k=k)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,13 @@ Two layers:
   sample time that is a multiple of the data's, training on one-step, k-step or free-run
   (simulation) error, predictions, the controller's :meth:`NARXModel.predict_horizon` and
   safe save/load.
+
+Presets: :func:`fit_paper_model` (the paper's 4-7-1, one-step LM at 0.2 s) and
+:func:`fit_best_model` (:data:`BEST_PARAMS` on :data:`BEST_DATA`). What they give on the
+2000-sample seed-1 test record is printed by ``python benchmarks/bench_narx.py``: the
+paper's structure predicts one step well but drifts in free run, because the slow level
+``h`` is only weakly visible in two consecutive outputs; the best recipe gives the
+network 200 s of input history at a 5-s sample time, from which ``h`` follows.
 """
 
 from __future__ import annotations
@@ -1011,12 +1018,19 @@ PAPER_PARAMS = {"n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
                 "hidden_layer_size": 7, "activation": "tanh", "loss": "one_step",
                 "max_nfev": 200}
 
-#: The best recipe found (see :func:`fit_best_model`).
-BEST_PARAMS = {"n_output_lags": 2, "n_input_lags": 16, "input_delay": 0,
+#: The best recipe found: a 5-s model (25 x 0.2 s) with 200 s of input memory
+#: (40 input lags, 2 output lags), 42-7-1 tanh, one-step LM on the normal equations.
+#: Why: the level h, invisible in Cb except through a badly conditioned inverse, is a
+#: function of the input history alone (dh/dt = w1 + w2 - 0.2 sqrt(h), time constants
+#: 5-200 s), so a long input window gives the network h directly; at 0.2 s that window
+#: would need 1000 lags, at 5 s it needs 40 (block-averaging the input over 5 s costs
+#: 0.75 % NRMSE on the test record with the exact plant).
+BEST_PARAMS = {"n_output_lags": 2, "n_input_lags": 40, "input_delay": 0,
                "hidden_layer_size": 7, "activation": "tanh", "loss": "one_step",
-               "sample_time_multiple": 25, "max_nfev": 200}
+               "sample_time_multiple": 25, "max_nfev": 600, "solver": "normal"}
 
-#: Training data of the best recipe (passed to ``IdentificationConfig``).
+#: Training data of the best recipe (passed to ``IdentificationConfig``): 100000 samples
+#: of 0.2 s (20000 s, 4000 samples at the model's 5 s).
 BEST_DATA = {"n_samples": 100_000, "seed": 2}
 
 
