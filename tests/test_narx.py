@@ -351,7 +351,6 @@ def test_nrmse_of_perfect_prediction_is_zero():
 
 
 # ------------------------------------------------------------- sklearn contract
-@pytest.mark.slow
 def test_regressor_passes_check_estimator():
     from sklearn.utils.estimator_checks import check_estimator
 
@@ -440,3 +439,18 @@ def test_normal_equation_solver_agrees_with_minpack():
     eb = np.sqrt(np.mean((b.predict(X) - y) ** 2))
     assert eb == pytest.approx(ea, rel=0.2, abs=1e-4)
     assert b.optimize_result_.nfev <= 400
+
+
+def test_presets_use_their_parameters(record):
+    from cstrctl.data import IODataset
+    from cstrctl.narx import BEST_PARAMS, PAPER_PARAMS, fit_best_model, fit_paper_model
+
+    u, y = record
+    data = IODataset(u=u, y=y, dt=0.2)
+    paper = fit_paper_model(data, max_nfev=5)
+    assert {k: paper.get_params()[k] for k in PAPER_PARAMS if k != "max_nfev"} == {
+        k: v for k, v in PAPER_PARAMS.items() if k != "max_nfev"}
+    long = IODataset(u=np.tile(u, 30), y=np.tile(y, 30), dt=0.2)  # 18000 samples
+    best = fit_best_model(long, max_nfev=3)
+    assert best.dt_ == pytest.approx(0.2 * BEST_PARAMS["sample_time_multiple"])
+    assert best.max_lag_ == BEST_PARAMS["n_input_lags"]
