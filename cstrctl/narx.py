@@ -835,45 +835,61 @@ class NARXModel(BaseEstimator):
             ``d yhat[i] / d u_future[j]``, analytic (forward recursion through the
             predictions); zero for ``j > i - input_delay``.
         """
-        net = self._fitted_net()
-        na, nb, nk = self.n_output_lags, self.n_input_lags, self.input_delay
+        cache = self.__dict__.get("_horizon_cache")
+        if cache is None or cache[0] is not self.regressor_:
+            cache = self._build_horizon_cache()
+        _, na, nb, nk, Ay, Au, a, v, c, ly, lu, logistic = cache
         y_past = np.asarray(y_past, dtype=float).ravel()
         u_past = np.asarray(u_past, dtype=float).ravel()
         u_future = np.asarray(u_future, dtype=float).ravel()
         if y_past.size < na:
             raise ValueError(f"`y_past` must have at least n_output_lags = {na} entries; "
                              f"got {y_past.size}.")
-        if u_past.size < nb + nk:
-            raise ValueError(f"`u_past` must have at least n_input_lags + input_delay = "
-                             f"{nb + nk} entries; got {u_past.size}.")
-        if u_future.size < 1:
-            raise ValueError("`u_future` must have at least one entry; got 0.")
-        A, a, v, c, lin = net.unscaled_weights()
-        N = u_future.size
         p = nb + nk
+        if u_past.size < p:
+            raise ValueError(f"`u_past` must have at least n_input_lags + input_delay = "
+                             f"{p} entries; got {u_past.size}.")
+        N = u_future.size
+        if N < 1:
+            raise ValueError("`u_future` must have at least one entry; got 0.")
         uall = np.concatenate([u_past[-p:], u_future])  # u(k+j) = uall[p + j]
-        ybuf = np.concatenate([y_past[-na:], np.empty(N)])  # y(k+1+i) = ybuf[na + i]
-        D = np.zeros((na + N, N))  # d ybuf / d u_future
-        logistic = net.activation == "logistic"
+        # input lags of every step at once: row i holds u(k+i-nk-l), l = 0..nb-1
+        idx = (p - nk) + np.arange(N)[:, None] - np.arange(nb)
+        Ui = uall[idx]
+        Zu = Ui @ Au + a
+        Cu = Ui @ lu + c
+        ybuf = np.empty(na + N)  # y(k+1+i) = ybuf[na + i]
+        ybuf[:na] = y_past[-na:]
+        H = np.empty((N, a.size))
         for i in range(N):
-            ui = uall[p + i - nk - np.arange(nb)]
-            x = np.concatenate([ybuf[i:na + i][::-1], ui])
-            z = x @ A + a
-            if logistic:
-                hid = 0.5 * (1.0 + np.tanh(0.5 * z))
-                g = A @ (v * hid * (1.0 - hid)) + lin
-            else:
-                hid = np.tanh(z)
-                g = A @ (v * (1.0 - hid * hid)) + lin
-            ybuf[na + i] = c + x @ lin + hid @ v
-            # y lags: d/du through earlier predictions
-            D[na + i] = g[:na] @ D[i:na + i][::-1]
-            # u lags: direct dependence on u_future[i - nk - l]
-            for lag in range(nb):
-                j = i - nk - lag
-                if 0 <= j < N:
-                    D[na + i, j] += g[na + lag]
+            ylags = ybuf[i:na + i][::-1]
+            z = ylags @ Ay + Zu[i]
+            hid = 0.5 * (1.0 + np.tanh(0.5 * z)) if logistic else np.tanh(z)
+            H[i] = hid
+            ybuf[na + i] = Cu[i] + ylags @ ly + hid @ v
+        dH = H * (1.0 - H) if logistic else 1.0 - H * H
+        Vd = dH * v
+        Gy = Vd @ Ay.T + ly  # (N, na): d f_i / d y-lags
+        Gu = Vd @ Au.T + lu  # (N, nb): d f_i / d u-lags
+        D = np.zeros((na + N, N))  # d ybuf / d u_future
+        rows = idx - p  # index of u_future in each input lag (negative: a past input)
+        valid = rows >= 0
+        for i in range(N):
+            d = Gy[i] @ D[i:na + i][::-1]
+            r = rows[i][valid[i]]
+            d[r] += Gu[i][valid[i]]
+            D[na + i] = d
         return ybuf[na:].copy(), D[na:].copy()
+
+    def _build_horizon_cache(self):
+        """Unscaled weights split by lag kind, kept for :meth:`predict_horizon`."""
+        net = self._fitted_net()
+        na, nb, nk = self.n_output_lags, self.n_input_lags, self.input_delay
+        A, a, v, c, lin = net.unscaled_weights()
+        cache = (self.regressor_, na, nb, nk, A[:na].copy(), A[na:].copy(), a, v, c,
+                 lin[:na].copy(), lin[na:].copy(), net.activation == "logistic")
+        self.__dict__["_horizon_cache"] = cache
+        return cache
 
     # ---------------------------------------------------------------- scores
     def score_record(self, u, y, *, k=7):
