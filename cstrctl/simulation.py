@@ -36,6 +36,10 @@ __all__ = [
 STEPS_SETPOINTS = (21.4764, 19.5, 21.0, 18.5, 21.5, 20.0)
 #: Setpoints of the ``near-peak`` scenario, each held 30 s.
 NEAR_PEAK_SETPOINTS = (21.2, 21.3, 21.4, 21.5, 21.6)
+#: Input whose steady state starts the ``falling-branch`` scenario (beyond the peak).
+FALLING_BRANCH_W1 = 3.0
+#: Setpoints after the initial steady state of the ``falling-branch`` scenario, 30 s each.
+FALLING_BRANCH_SETPOINTS = (20.0, 20.6, 20.3)
 
 
 def _check_steps(name, steps):
@@ -183,7 +187,7 @@ def scenario(name, /, **changes) -> Scenario:
 
     Parameters
     ----------
-    name : {"matlab-demo", "steps", "disturbance", "near-peak"}
+    name : {"matlab-demo", "steps", "disturbance", "near-peak", "falling-branch"}
         - ``matlab-demo``: MATLAB's run: reference uniform in [20, 23], a new value every
           20 s, 120 s, start ``h = 30``, ``Cb = 22``, ``u(-1) = 1``.
         - ``steps``: start at the steady state for ``w1 = 1`` (``h = 30.25``,
@@ -194,6 +198,11 @@ def scenario(name, /, **changes) -> Scenario:
           needed input rises to 1.03, nearer the peak), noise std 0.02 mol/l, 120 s.
         - ``near-peak``: from the steady state at 21.2 (``w1 = 0.812``), setpoints 21.2,
           21.3, 21.4, 21.5, 21.6 (peak 21.666), each 30 s (750 samples).
+        - ``falling-branch``: from the steady state at ``w1 = 3`` (``h = 240.25``,
+          ``Cb = 20.692``), beyond the peak where the steady-state gain is negative,
+          setpoints 20.0, 20.6, 20.3, each 30 s after 30 s at the start (600 samples): far
+          from the linear MPC's linearisation point at ``w1 = 1``, whose gain has the
+          other sign.
     **changes
         Fields to override (e.g. ``seed=3``, ``noise_std=0.05``). The setpoint holds are
         in seconds, so a changed ``dt`` keeps them; a changed ``n_samples`` without a
@@ -268,9 +277,19 @@ def _near_peak(**changes):
     return _preset(base, 150.0, changes)
 
 
+def _falling_branch(**changes):
+    ss = CSTR().steady_states(FALLING_BRANCH_W1)[0]
+    base = dict(name="falling-branch", x0=(ss.h, ss.Cb),
+                reference=(ss.Cb, *FALLING_BRANCH_SETPOINTS), hold=30.0,
+                u_prev=FALLING_BRANCH_W1,
+                description="beyond the peak (start at w1 = 3): setpoints 20.0, 20.6, 20.3"
+                            " (30 s each)")
+    return _preset(base, 120.0, changes)
+
+
 #: The named scenarios: name -> factory taking field overrides.
 SCENARIOS = {"matlab-demo": _matlab_demo, "steps": _steps, "disturbance": _disturbance,
-             "near-peak": _near_peak}
+             "near-peak": _near_peak, "falling-branch": _falling_branch}
 _named = scenario
 
 

@@ -22,6 +22,7 @@ import typing
 from dataclasses import dataclass, field
 
 from cstrctl.plant import CSTRParams
+from cstrctl.simulation import SCENARIOS as SCENARIO_PRESETS
 
 __all__ = [
     "CONTROLLERS",
@@ -56,7 +57,7 @@ __all__ = [
 CONTROLLERS = ("nnmpc", "lmpc", "pi", "nmpc", "open-loop")
 
 #: Scenario names known to the workflow (defined in :mod:`cstrctl.simulation`).
-SCENARIOS = ("matlab-demo", "steps", "disturbance", "near-peak")
+SCENARIOS = tuple(SCENARIO_PRESETS)
 
 
 class ConfigError(ValueError):
@@ -330,9 +331,9 @@ class ScenarioSection:
 
     Parameters
     ----------
-    names : list of str, default=all four
+    names : list of str, default=all five
         Scenarios of :mod:`cstrctl.simulation`: ``matlab-demo``, ``steps``,
-        ``disturbance``, ``near-peak``.
+        ``disturbance``, ``near-peak``, ``falling-branch``.
     duration : float, default=0.0
         Length of every scenario (s); 0 keeps each scenario's own length.
     """

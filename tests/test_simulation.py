@@ -100,7 +100,8 @@ def test_metrics_errors(kwargs, error, match):
 
 # ---------------------------------------------------------------------------- scenarios
 def test_presets_match_the_design():
-    assert set(SCENARIOS) == {"matlab-demo", "steps", "disturbance", "near-peak"}
+    assert set(SCENARIOS) == {"matlab-demo", "steps", "disturbance", "near-peak",
+                              "falling-branch"}
     s = scenario("steps")
     assert s.n_samples == 600 and s.dt == 0.2 and s.u_prev == 1.0
     assert s.x0 == pytest.approx((30.25, 21.4764), abs=1e-4)
@@ -404,3 +405,22 @@ def test_pi_hand_computed_first_steps():
 def test_pi_errors(kwargs, error, match):
     with pytest.raises(error, match=match):
         PIController(**kwargs)
+
+
+def test_falling_branch_starts_beyond_the_peak_at_steady_state():
+    plant = CSTR()
+    sc = scenario("falling-branch")
+    assert sc.n_samples == 600
+    ss = plant.steady_states(3.0)[0]
+    np.testing.assert_allclose(plant.rhs(0.0, sc.x0, sc.u_prev), 0.0, atol=1e-12)
+    assert sc.x0[1] == pytest.approx(ss.Cb)
+    # beyond the peak the steady-state gain is negative: the linear MPC's model (w1 = 1)
+    # has the other sign
+    assert plant.peak().w1 < sc.u_prev
+    assert plant.linearize(ss.x, 3.0).dcgain() < 0 < plant.linearize(
+        plant.steady_states(1.0)[0].x, 1.0).dcgain()
+    r = sc.reference_signal()
+    np.testing.assert_allclose(r[[0, 150, 300, 450]], [ss.Cb, 20.0, 20.6, 20.3])
+    # every setpoint is reachable on the falling branch
+    for cb in (20.0, 20.6, 20.3):
+        assert max(plant.inputs_for_concentration(cb)) > plant.peak().w1

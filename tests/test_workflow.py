@@ -233,7 +233,9 @@ def test_quick_run_pdf_and_figures(quick_run):
     out, _ = quick_run
     summary = json.loads((out / "summary.json").read_text())
     n_pages = expected_pages(RunConfig().quick())
-    assert n_pages == 24
+    # title, configuration, map, data, sweep, 4 pages for each of 2 models, 2 tables,
+    # 2 pages for each of 5 scenarios, the metrics table
+    assert n_pages == 26
     assert summary["report"]["n_pages"] == n_pages == len(summary["report"]["pages"])
     if shutil.which("pdfinfo"):
         assert _pdf_pages(out / "report.pdf") == n_pages
