@@ -13,18 +13,68 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["input_features", "rollout"]
+__all__ = ["block_lengths", "block_matrix", "input_features", "rollout"]
 
 
-def input_features(u, n_input_lags, input_delay):
-    """``U[t, i] = u[t - 1 - input_delay - i]`` (NaN where it does not exist), (n, nb)."""
+def block_lengths(input_blocks):
+    """Lengths of the blocks, most recent first, from ``(nB, L)`` or ``((n1, L1), ...)``."""
+    if not input_blocks:
+        return ()
+    if isinstance(input_blocks[0], int | np.integer):
+        input_blocks = (input_blocks,)
+    return tuple(int(length) for n, length in input_blocks for _ in range(int(n)))
+
+
+def input_features(u, n_input_lags, input_delay, input_blocks=None):
+    """Input regressors of every target index ``t`` (NaN where they do not exist).
+
+    Columns ``i < nb``: ``u[t - 1 - input_delay - i]``. With ``input_blocks``, one more
+    column per block (``(nB, L)``: ``nB`` blocks of ``L`` samples; or groups
+    ``((n1, L1), (n2, L2), ...)``, most recent first): the mean of ``u`` over the
+    block, the blocks laid back to back before the dense lags (the first ends at
+    ``u[s - 1]``, ``s = t - input_delay - nb``), from a cumulative sum (no ``nB L``
+    columns formed).
+
+    Returns
+    -------
+    ndarray, shape (n, nb + n_blocks)
+    """
     n = u.size
-    U = np.full((n, n_input_lags), np.nan)
+    lengths = block_lengths(input_blocks)
+    U = np.full((n, n_input_lags + len(lengths)), np.nan)
     for i in range(n_input_lags):
         shift = 1 + input_delay + i
         if shift < n:
             U[shift:, i] = u[:n - shift]
+    if lengths:
+        csum = np.concatenate([[0.0], np.cumsum(u)])
+        offset = input_delay + n_input_lags  # s = t - offset
+        back = 0  # samples between s and the block's end
+        for j, length in enumerate(lengths):
+            first = offset + back + length  # smallest t whose block exists
+            if first < n:
+                s = np.arange(first, n) - offset
+                U[first:, n_input_lags + j] = (csum[s - back]
+                                               - csum[s - back - length]) / length
+            back += length
     return U
+
+
+def block_matrix(n_input_lags, input_blocks):
+    """``T`` with ``features = raw_lags @ T``, raw lag ``l`` = ``u[t - 1 - nk - l]``.
+
+    Shape ``(nb + sum(lengths), nb + n_blocks)``: the identity on the dense lags,
+    ``1/L`` on each block's samples.
+    """
+    lengths = block_lengths(input_blocks)
+    nb = n_input_lags
+    T = np.zeros((nb + sum(lengths), nb + len(lengths)))
+    T[:nb, :nb] = np.eye(nb)
+    row = nb
+    for j, length in enumerate(lengths):
+        T[row:row + length, nb + j] = 1.0 / length
+        row += length
+    return T
 
 
 def rollout(net, y, U, starts, horizon, n_output_lags, sensitivities=False):

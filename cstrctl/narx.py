@@ -46,7 +46,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from cstrctl import _narx_net as _net
 from cstrctl._narx_lm import SOLVERS, levenberg_marquardt
-from cstrctl._narx_rollout import input_features, rollout
+from cstrctl._narx_rollout import block_lengths, block_matrix, input_features, rollout
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 
 __all__ = [
@@ -74,8 +74,37 @@ _FORMAT_NAME = "cstrctl.narx.NARXModel"
 
 
 # --------------------------------------------------------------------------- helpers
-def _max_lag(n_output_lags, n_input_lags, input_delay):
-    return max(n_output_lags, n_input_lags + input_delay)
+def _max_lag(n_output_lags, n_input_lags, input_delay, input_blocks=None):
+    return max(n_output_lags, n_input_lags + input_delay + _block_span(input_blocks))
+
+
+def _block_span(input_blocks):
+    return sum(block_lengths(input_blocks))
+
+
+def _check_blocks(input_blocks):
+    """``None`` or groups ``((n_blocks, block_length), ...)`` of ints >= 1.
+
+    Accepts one pair ``(n_blocks, block_length)`` or a sequence of pairs (most recent
+    group first), as tuples or lists (a loaded model's JSON gives lists).
+    """
+    if input_blocks is None:
+        return None
+    bad = ValueError("`input_blocks` must be None, a pair (n_blocks, block_length) or a "
+                     f"sequence of such pairs; got {input_blocks!r}.")
+    if isinstance(input_blocks, str | bytes) or not hasattr(input_blocks, "__len__") \
+            or len(input_blocks) == 0:
+        raise bad
+    groups = input_blocks
+    if isinstance(groups[0], numbers.Integral):
+        groups = (groups,)
+    out = []
+    for g in groups:
+        if isinstance(g, str | bytes) or not hasattr(g, "__len__") or len(g) != 2:
+            raise bad
+        out.append((check_int("n_blocks", g[0], minimum=1),
+                    check_int("block_length", g[1], minimum=1)))
+    return tuple(out)
 
 
 def _check_lags(n_output_lags, n_input_lags, input_delay):
@@ -93,7 +122,7 @@ def _check_record(u, y):
     return u, y
 
 
-def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0):
+def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blocks=None):
     """The NARX regressor matrix and targets of a record (a pure function).
 
     Parameters
@@ -102,12 +131,17 @@ def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0):
         Input and output records, time first, same length.
     n_output_lags, n_input_lags, input_delay : int, default=2, 2, 0
         ``na``, ``nb``, ``nk`` of the lag convention in the module docstring.
+    input_blocks : (int, int) or sequence of (int, int), optional
+        ``(nB, L)``: append the means of ``u`` over ``nB`` consecutive blocks of ``L``
+        samples before the dense input lags: column ``na + nb + j`` holds
+        ``mean(u[t-nk-nb-(j+1)L : t-nk-nb-jL])`` (long input memory in few regressors).
+        A sequence of such pairs lays the groups back to back, most recent first.
 
     Returns
     -------
-    X : ndarray, shape (n_samples - max_lag, na + nb)
+    X : ndarray, shape (n_samples - max_lag, na + nb [+ nB])
         Row ``i`` (target index ``t = max_lag + i``) holds
-        ``[y[t-1], ..., y[t-na], u[t-1-nk], ..., u[t-nk-nb]]``.
+        ``[y[t-1], ..., y[t-na], u[t-1-nk], ..., u[t-nk-nb]]`` (then the block means).
     target : ndarray, shape (n_samples - max_lag,)
         ``y[max_lag:]``.
 
@@ -115,7 +149,7 @@ def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0):
     ------
     ValueError
         If the lengths differ, a value is not finite, or the record is not longer than
-        ``max_lag = max(na, nb + nk)``.
+        ``max_lag = max(na, nb + nk + nB L)``.
 
     Examples
     --------
@@ -127,15 +161,19 @@ def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0):
     array([12., 13.])
     """
     na, nb, nk = _check_lags(n_output_lags, n_input_lags, input_delay)
+    blocks = _check_blocks(input_blocks)
     u, y = _check_record(u, y)
-    m = _max_lag(na, nb, nk)
+    m = _max_lag(na, nb, nk, blocks)
     if y.size <= m:
         raise ValueError(f"the record must be longer than max_lag = {m} samples for these "
                          f"lags; got n_samples = {y.size}.")
     n = y.size
     cols = [y[m - lag:n - lag] for lag in range(1, na + 1)]
     cols += [u[m - 1 - nk - i:n - 1 - nk - i] for i in range(nb)]
-    return np.column_stack(cols), y[m:].copy()
+    X = np.column_stack(cols)
+    if blocks:
+        X = np.column_stack([X, input_features(u, 0, nk + nb, blocks)[m:]])
+    return X, y[m:].copy()
 
 
 def decimate_io(u, y, factor):
@@ -458,6 +496,15 @@ class NARXModel(BaseEstimator):
         The network predicts ``y(t+1) - y(t)`` (a linear skip term ``y(t)`` is added).
     solver : {'minpack', 'normal'}, default='minpack'
         LM implementation of every stage, see :class:`NARXRegressor`.
+    input_blocks : (int, int) or sequence of (int, int), optional
+        ``(n_blocks, block_length)``: long input memory at the model's own sample time.
+        The network also gets the means of ``u`` over ``n_blocks`` consecutive blocks
+        of ``block_length`` samples before the dense input lags (see :func:`lag_embed`),
+        e.g. ``(40, 25)`` at 0.2 s gives 200 s of input history in 40 regressors. Groups
+        ``((n1, L1), (n2, L2), ...)`` (most recent first) give blocks that lengthen into
+        the past, e.g. ``((5, 10), (5, 40), (5, 120))``: 170 s in 15 regressors. The
+        slow level ``h`` is a function of the input history alone, so this gives it to
+        the network without 1000 lags.
 
     Attributes
     ----------
@@ -469,6 +516,9 @@ class NARXModel(BaseEstimator):
         Sample time of the training data (s).
     max_lag_ : int
         Initial samples a prediction needs.
+    n_input_history_ : int
+        Past inputs :meth:`predict_horizon` reads (``u_past`` must be at least this
+        long): ``n_input_lags + input_delay + n_blocks * block_length``.
     optimize_result_ : OptimizeResult
         Result of the last LM stage (multi-step if ``loss != 'one_step'``).
     n_train_samples_ : int
@@ -493,7 +543,7 @@ class NARXModel(BaseEstimator):
                  max_nfev=200, multistep_max_nfev=100, tol=1e-8, early_stopping=False,
                  validation_fraction=0.25, n_iter_no_change=10, validation_metric="loss",
                  difference_inputs=False, predict_increment=False, solver="minpack",
-                 random_state=None):
+                 input_blocks=None, random_state=None):
         self.n_output_lags = n_output_lags
         self.n_input_lags = n_input_lags
         self.input_delay = input_delay
@@ -515,13 +565,21 @@ class NARXModel(BaseEstimator):
         self.difference_inputs = difference_inputs
         self.predict_increment = predict_increment
         self.solver = solver
+        self.input_blocks = input_blocks
         self.random_state = random_state
 
     # ---------------------------------------------------------------- fitting
+    def _blocks(self):
+        return _check_blocks(self.input_blocks)
+
+    def _n_inputs(self):
+        """Network inputs: output lags, dense input lags, block means."""
+        return self.n_output_lags + self.n_input_lags + len(block_lengths(self._blocks()))
+
     def _structure(self):
         """The fixed linear maps ``(transform, skip)`` of the regressor (or None)."""
-        na, nb = self.n_output_lags, self.n_input_lags
-        n_in = na + nb
+        na = self.n_output_lags
+        n_in = self._n_inputs()
         transform = skip = None
         if self.difference_inputs and na > 1:
             transform = np.eye(n_in)
@@ -555,6 +613,7 @@ class NARXModel(BaseEstimator):
         for name in ("difference_inputs", "predict_increment"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise TypeError(f"`{name}` must be a bool; got {getattr(self, name)!r}.")
+        self._blocks()
         self._make_regressor(early_stopping=self.early_stopping)._check_params()
         return na, nb, nk
 
@@ -585,7 +644,8 @@ class NARXModel(BaseEstimator):
         u, y, data_dt, seg_starts = _unpack_data(data, y, dt)
         m = self.sample_time_multiple
         u, y, seg = _decimate_segments(u, y, seg_starts, m)
-        max_lag = _max_lag(na, nb, nk)
+        blocks = self._blocks()
+        max_lag = _max_lag(na, nb, nk, blocks)
         n_val = round(self.validation_fraction * y.size) if self.early_stopping else 0
         n_tr = y.size - n_val
         multi = self.loss != "one_step"
@@ -599,7 +659,8 @@ class NARXModel(BaseEstimator):
                 f"{need} samples at the model sample time in the training"
                 + (" and in the validation block" if n_val else "")
                 + f"; got n_samples = {y.size} after resampling by {m}.")
-        X, target = lag_embed(u, y, n_output_lags=na, n_input_lags=nb, input_delay=nk)
+        X, target = lag_embed(u, y, n_output_lags=na, n_input_lags=nb, input_delay=nk,
+                              input_blocks=blocks)
         # rows whose lag window straddles a restart of the plant are dropped
         rows_t = np.arange(max_lag, y.size)
         keep = rows_t - seg[0][rows_t] >= max_lag
@@ -631,6 +692,7 @@ class NARXModel(BaseEstimator):
         self.dt_ = float(data_dt * m)
         self.data_dt_ = float(data_dt)
         self.max_lag_ = max_lag
+        self.n_input_history_ = nb + nk + _block_span(blocks)
         self.optimize_result_ = result
         self.n_train_samples_ = int(n_tr)
         return self
@@ -654,7 +716,7 @@ class NARXModel(BaseEstimator):
     def _fit_multistep(self, u, y, n_tr, max_lag, seg, h, max_nfev):
         na = self.n_output_lags
         net0 = self._fitted_net()
-        U = input_features(u, self.n_input_lags, self.input_delay)
+        U = input_features(u, self.n_input_lags, self.input_delay, self._blocks())
         starts = self._windows(0, n_tr, max_lag, seg, h)
         if starts.size == 0:
             raise ValueError(f"too few samples: no window of horizon {h} fits in a "
@@ -770,7 +832,7 @@ class NARXModel(BaseEstimator):
         yhat = y.copy()
         if y.size - m < k:
             return yhat
-        U = input_features(u, self.n_input_lags, self.input_delay)
+        U = input_features(u, self.n_input_lags, self.input_delay, self._blocks())
         starts = np.arange(m, y.size - k + 1)
         pred, _ = rollout(net, y, U, starts, k, self.n_output_lags)
         yhat[m + k - 1:] = pred[:, -1]
@@ -802,7 +864,7 @@ class NARXModel(BaseEstimator):
         yhat[:self.max_lag_] = y_init
         Ay, Au, ly = A[:na], A[na:], lin[:na]
         # the input part of the hidden pre-activation for every target t, in one product
-        U = input_features(u, nb, nk)
+        U = input_features(u, nb, nk, self._blocks())
         zu = np.full((n, a.size), np.nan)
         cu = np.full(n, np.nan)
         if n > self.max_lag_:
@@ -822,8 +884,9 @@ class NARXModel(BaseEstimator):
         ----------
         y_past : array_like, shape (>= n_output_lags,)
             Measured outputs, most recent last (``y_past[-1] = y(k)``).
-        u_past : array_like, shape (>= n_input_lags + input_delay,)
-            Past inputs, most recent last (``u_past[-1] = u(k-1)``).
+        u_past : array_like, shape (>= n_input_history_,)
+            Past inputs, most recent last (``u_past[-1] = u(k-1)``);
+            ``n_input_history_ = n_input_lags + input_delay`` without ``input_blocks``.
         u_future : array_like, shape (N,)
             Planned inputs ``u(k), ..., u(k+N-1)``.
 
@@ -833,7 +896,10 @@ class NARXModel(BaseEstimator):
             Predictions ``y(k+1), ..., y(k+N)``.
         dyhat_du : ndarray, shape (N, N)
             ``d yhat[i] / d u_future[j]``, analytic (forward recursion through the
-            predictions); zero for ``j > i - input_delay``.
+            predictions); zero for ``j > i - input_delay``. With ``input_blocks`` the
+            future inputs also enter the block means as the window slides: the block
+            means are a fixed linear map of the raw input lags, folded into the
+            network's input weights, so the same recursion gives their derivatives.
         """
         cache = self.__dict__.get("_horizon_cache")
         if cache is None or cache[0] is not self.regressor_:
@@ -845,9 +911,9 @@ class NARXModel(BaseEstimator):
         if y_past.size < na:
             raise ValueError(f"`y_past` must have at least n_output_lags = {na} entries; "
                              f"got {y_past.size}.")
-        p = nb + nk
+        p = nb + nk  # nb: raw input lags (dense lags and the blocks' samples)
         if u_past.size < p:
-            raise ValueError(f"`u_past` must have at least n_input_lags + input_delay = "
+            raise ValueError(f"`u_past` must have at least n_input_history_ = "
                              f"{p} entries; got {u_past.size}.")
         N = u_future.size
         if N < 1:
@@ -886,8 +952,10 @@ class NARXModel(BaseEstimator):
         net = self._fitted_net()
         na, nb, nk = self.n_output_lags, self.n_input_lags, self.input_delay
         A, a, v, c, lin = net.unscaled_weights()
-        cache = (self.regressor_, na, nb, nk, A[:na].copy(), A[na:].copy(), a, v, c,
-                 lin[:na].copy(), lin[na:].copy(), net.activation == "logistic")
+        # weights on the raw input lags u(t-1-nk-l): block means folded in
+        T = block_matrix(nb, self._blocks())
+        cache = (self.regressor_, na, T.shape[0], nk, A[:na].copy(), T @ A[na:], a, v, c,
+                 lin[:na].copy(), T @ lin[na:], net.activation == "logistic")
         self.__dict__["_horizon_cache"] = cache
         return cache
 
@@ -969,8 +1037,10 @@ class NARXModel(BaseEstimator):
                              f"this cstrctl reads version {FORMAT_VERSION}.")
         try:
             model = cls(**meta["params"])
-            na, nb, _ = model._check_params()
-            n_in, n_h = na + nb, model.hidden_layer_size
+            if model.input_blocks is not None:
+                model.input_blocks = model._blocks()
+            _, nb, nk = model._check_params()
+            n_in, n_h = model._n_inputs(), model.hidden_layer_size
             theta = np.asarray(arrays["theta"], dtype=float)
             x_mean = np.asarray(arrays["x_mean"], dtype=float)
             x_scale = np.asarray(arrays["x_scale"], dtype=float)
@@ -989,6 +1059,7 @@ class NARXModel(BaseEstimator):
             model.dt_ = float(meta["dt_"])
             model.data_dt_ = float(meta["data_dt_"])
             model.max_lag_ = int(meta["max_lag_"])
+            model.n_input_history_ = nb + nk + _block_span(model._blocks())
             model.n_train_samples_ = int(meta["n_train_samples_"])
             model.optimize_result_ = None
         except (KeyError, TypeError, ValueError) as exc:

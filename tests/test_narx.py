@@ -454,3 +454,130 @@ def test_presets_use_their_parameters(record):
     best = fit_best_model(long, max_nfev=3)
     assert best.dt_ == pytest.approx(0.2 * BEST_PARAMS["sample_time_multiple"])
     assert best.max_lag_ == BEST_PARAMS["n_input_lags"]
+
+
+# ------------------------------------------------------- block-averaged input history
+_BLOCKS = [(3, 4), ((2, 3), (2, 6))]
+
+
+@pytest.mark.parametrize("blocks", _BLOCKS)
+def test_lag_embed_block_means_match_definition(blocks):
+    rng = np.random.default_rng(3)
+    u, y = rng.normal(size=60), rng.normal(size=60)
+    na, nb, nk = 2, 2, 1
+    lengths = [4, 4, 4] if blocks == (3, 4) else [3, 3, 6, 6]
+    X, target = lag_embed(u, y, n_output_lags=na, n_input_lags=nb, input_delay=nk,
+                          input_blocks=blocks)
+    m = nb + nk + sum(lengths)
+    rows = []
+    for t in range(m, 60):
+        row = [y[t - 1], y[t - 2], u[t - 1 - nk], u[t - 2 - nk]]
+        end = t - nk - nb  # the first block ends at u[end - 1]
+        for length in lengths:
+            row.append(u[end - length:end].mean())
+            end -= length
+        rows.append(row)
+    np.testing.assert_allclose(X, rows, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(target, y[m:])
+    np.testing.assert_allclose(input_features(u, nb, nk, blocks)[m:], X[:, na:],
+                               rtol=1e-12, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def blocked(record):
+    u, y = record
+    return NARXModel(hidden_layer_size=3, input_blocks=((2, 3), (2, 5)), random_state=0,
+                     max_nfev=10, predict_increment=True).fit(u, y, dt=0.2)
+
+
+def test_blocked_model_history_length(blocked):
+    assert blocked.n_input_history_ == 2 + 16
+    assert blocked.max_lag_ == 18
+    assert blocked.regressor_.n_features_in_ == 2 + 2 + 4
+
+
+@pytest.mark.parametrize("N", [7, 30])
+def test_blocked_predict_horizon_matches_simulation_and_finite_differences(blocked, record,
+                                                                            N):
+    # N = 30: the future inputs slide into the block means within the horizon
+    u, y = record
+    model, k = blocked, 200
+    y_past, u_past = y[:k + 1], u[:k]
+    u_future = u[k:k + N] + 0.1
+    yhat, D = model.predict_horizon(y_past, u_past, u_future)
+    u_all = np.concatenate([u_past, u_future, [0.0]])
+    m = model.max_lag_
+    sim = model.simulate(u_all[k + 1 - m:], y_past[-m:])
+    np.testing.assert_allclose(yhat, sim[m:m + N], rtol=1e-12, atol=1e-12)
+    eps = 1e-6
+    fd = np.empty((N, N))
+    for j in range(N):
+        up, um = u_future.copy(), u_future.copy()
+        up[j] += eps
+        um[j] -= eps
+        fd[:, j] = (model.predict_horizon(y_past, u_past, up)[0]
+                    - model.predict_horizon(y_past, u_past, um)[0]) / (2 * eps)
+    np.testing.assert_allclose(D, fd, rtol=1e-6, atol=1e-9)
+    assert np.all(D[np.triu_indices(N, k=1)] == 0.0)
+    if N == 30:  # an input 5+ samples back enters only through a block mean
+        assert np.abs(D[25:, :15]).max() > 0
+
+
+def test_blocked_k_step_agrees_with_predict_horizon(blocked, record):
+    u, y = record
+    k = 5
+    yk = blocked.predict_k_step(u, y, k)
+    for t in (100, 377, 599):
+        yh, _ = blocked.predict_horizon(y[:t - k + 1], u[:t - k], u[t - k:t])
+        assert yk[t] == pytest.approx(yh[-1], rel=1e-12)
+
+
+def test_blocked_multistep_sensitivities_match_finite_differences(record):
+    u, y = record
+    blocks = (2, 4)
+    model = NARXModel(hidden_layer_size=3, input_blocks=blocks, random_state=0,
+                      max_nfev=5).fit(u, y, dt=1.0)
+    net = model._fitted_net()
+    U = input_features(u, model.n_input_lags, 0, blocks)
+    starts = np.array([20, 333])
+    _, S = rollout(net, y, U, starts, 5, model.n_output_lags, sensitivities=True)
+    eps = 1e-6
+    for j in range(0, net.theta.size, 3):
+        tp, tm = net.theta.copy(), net.theta.copy()
+        tp[j] += eps
+        tm[j] -= eps
+        fp, _ = rollout(net.with_theta(tp), y, U, starts, 5, model.n_output_lags)
+        fm, _ = rollout(net.with_theta(tm), y, U, starts, 5, model.n_output_lags)
+        np.testing.assert_allclose(S[:, :, j], (fp - fm) / (2 * eps), rtol=1e-5, atol=1e-7)
+
+
+def test_blocked_save_load_round_trip_is_exact(tmp_path, blocked, record):
+    u, y = record
+    path = tmp_path / "blocked.npz"
+    blocked.save(path)
+    loaded = NARXModel.load(path)
+    assert loaded.input_blocks == ((2, 3), (2, 5))
+    assert loaded.n_input_history_ == blocked.n_input_history_
+    m = blocked.max_lag_
+    np.testing.assert_array_equal(loaded.simulate(u, y[:m]), blocked.simulate(u, y[:m]))
+    a = blocked.predict_horizon(y[:40], u[:39], u[39:46])
+    b = loaded.predict_horizon(y[:40], u[:39], u[39:46])
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+
+
+@pytest.mark.parametrize(("blocks", "match"), [
+    ((3,), "`input_blocks` must be None, a pair"),
+    ("ab", "`input_blocks` must be None, a pair"),
+    ((0, 5), "`n_blocks` must be an integer >= 1"),
+    (((2, 3), (1, 0)), "`block_length` must be an integer >= 1"),
+])
+def test_bad_input_blocks_raise(blocks, match):
+    with pytest.raises(ValueError, match=match):
+        NARXModel(input_blocks=blocks).fit(_u, _y, dt=1.0)
+
+
+def test_blocked_predict_horizon_needs_the_long_input_history(blocked, record):
+    u, y = record
+    with pytest.raises(ValueError, match="n_input_history_ = 18"):
+        blocked.predict_horizon(y[:10], u[:9], u[9:16])

@@ -171,7 +171,9 @@ class NNMPC(PredictiveController):
                          matlab_alpha=config.matlab_alpha)
         self.model = model
         self._na = lags["n_output_lags"]
-        self._nu_hist = lags["n_input_lags"] + lags["input_delay"]
+        # past inputs the model reads (long with block-averaged input memory)
+        self._nu_hist = int(getattr(model, "n_input_history_",
+                                    lags["n_input_lags"] + lags["input_delay"]))
         self._y_past = None     # measured outputs, most recent last
         self._y_model = None    # the model's own outputs ('parallel' correction)
         self._u_past = None
@@ -211,7 +213,8 @@ class NNMPC(PredictiveController):
             Measured outputs, most recent last (``y(k)``), ``n >= n_output_lags``.
         u_past : array_like, shape (m,)
             Past inputs, most recent last (``u(k-1)``, also the reference of the first
-            move), ``m >= n_input_lags + input_delay``.
+            move), ``m >= n_input_history_`` (``n_input_lags + input_delay`` for a model
+            without that attribute).
         r : float or array_like, shape (N2,)
             Setpoint (held) or its preview ``r(k+1), ..., r(k+N2)``.
 
