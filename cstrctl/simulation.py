@@ -418,6 +418,11 @@ def closed_loop_metrics(y, u, r, *, dt, u_prev, u_bounds=(0.0, 4.0), solve_time=
     -------
     ClosedLoopMetrics
 
+    Raises
+    ------
+    ValueError
+        If the record is empty, the lengths differ, a signal is not finite or ``dt <= 0``.
+
     Notes
     -----
     With ``e(k) = r(k) - Cb(k)``, ``t_k = k dt`` and ``N`` samples (DESIGN.md section 3):
@@ -438,6 +443,8 @@ def closed_loop_metrics(y, u, r, *, dt, u_prev, u_bounds=(0.0, 4.0), solve_time=
     """
     y = as_float_array("y", y, shape=(None,), allow_column=True)
     n = y.size
+    if n == 0:
+        raise ValueError("`y` must have at least 1 sample; got 0.")
     u = as_float_array("u", u, shape=(n,), allow_column=True)
     r = as_float_array("r", r, shape=(n,), allow_column=True)
     dt = check_finite_positive("dt", dt)

@@ -91,6 +91,7 @@ def test_metrics_to_dict_is_json_ready():
     (dict(y=[1.0, 2.0], u=[1.0, 1.0], r=[1.0]), ValueError, r"`r` must have shape \(2,\)"),
     (dict(y=[1.0, np.nan], u=[1.0, 1.0], r=[1.0, 1.0]), ValueError, "`y` must be finite"),
     (dict(y=[1.0], u=[1.0], r=[1.0], dt=0.0), ValueError, "`dt` must be a finite number > 0"),
+    (dict(y=[], u=[], r=[]), ValueError, "`y` must have at least 1 sample; got 0"),
 ])
 def test_metrics_errors(kwargs, error, match):
     kwargs = {"dt": 0.2, "u_prev": 1.0, **kwargs}
