@@ -86,6 +86,9 @@ def _add_notebooks_parser(subparsers):
 
 
 CONTROLLER_NAMES = ("nnmpc", "lmpc", "pi", "nmpc", "open-loop")
+#: The presets of ``cstrctl.simulation.SCENARIOS`` (spelled out: building the parser
+#: stays free of numpy and scipy imports).
+SCENARIO_NAMES = ("matlab-demo", "steps", "disturbance", "near-peak", "falling-branch")
 
 
 def _narx_model(path, progress):
@@ -176,7 +179,7 @@ def _add_control_parser(subparsers):
     p = subparsers.add_parser("control", help="one controller on one closed-loop scenario; "
                                               "prints the metrics")
     p.add_argument("--scenario", default="steps",
-                   choices=["matlab-demo", "steps", "disturbance", "near-peak"],
+                   choices=SCENARIO_NAMES,
                    help="scenario (steps)")
     p.add_argument("--controller", default="nnmpc", choices=CONTROLLER_NAMES,
                    help="controller (nnmpc)")
@@ -239,7 +242,7 @@ def _add_bench_parser(subparsers):
         "bench", help="every controller (and every MPC method): per-step solve time and "
                       "closed-loop metrics")
     p.add_argument("--scenarios", nargs="+", default=["steps"],
-                   choices=["matlab-demo", "steps", "disturbance", "near-peak"],
+                   choices=SCENARIO_NAMES,
                    help="scenarios (steps)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLER_NAMES),
                    choices=CONTROLLER_NAMES, help="controllers (all)")

@@ -51,6 +51,19 @@ def test_bad_choices_exit(argv, capsys):
     assert "invalid choice" in capsys.readouterr().err
 
 
+def test_scenario_choices_are_the_presets():
+    from cstrctl.cli import SCENARIO_NAMES
+    from cstrctl.simulation import SCENARIOS
+
+    assert sorted(SCENARIO_NAMES) == sorted(SCENARIOS)
+
+
+def test_control_runs_the_falling_branch(capsys):
+    code = main(["control", "--scenario", "falling-branch", "--controller", "open-loop"])
+    assert code == 0
+    assert "scenario falling-branch" in capsys.readouterr().out
+
+
 def test_control_help_lists_controllers(capsys):
     with pytest.raises(SystemExit):
         main(["control", "--help"])
