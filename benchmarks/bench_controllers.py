@@ -53,7 +53,9 @@ def load_model(path, loss):
 
 
 def time_predict(model, repeats=2000):
-    y, u, uf = np.array([21.0, 21.1]), np.array([1.0, 1.1]), np.linspace(0.5, 2.0, 7)
+    n_u = int(getattr(model, "n_input_history_", 2))
+    y, uf = np.array([21.0, 21.1]), np.linspace(0.5, 2.0, 7)
+    u = np.linspace(1.0, 1.1, max(n_u, 2))
     times = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -52,6 +52,8 @@ from cstrctl._validate import as_float_array, check_finite_positive, check_int
 __all__ = [
     "BEST_DATA",
     "BEST_PARAMS",
+    "CONTROL_DATA",
+    "CONTROL_PARAMS",
     "LOSSES",
     "PAPER_PARAMS",
     "NARXModel",
@@ -59,6 +61,7 @@ __all__ = [
     "SweepResult",
     "decimate_io",
     "fit_best_model",
+    "fit_control_model",
     "fit_paper_model",
     "hidden_size_sweep",
     "lag_embed",
@@ -1162,6 +1165,71 @@ def fit_best_model(train=None, *, random_state=0, **overrides):
 
         train = generate_identification_data(IdentificationConfig(**BEST_DATA))
     return NARXModel(**{**BEST_PARAMS, **overrides}, random_state=random_state).fit(train)
+
+
+#: The model for the NNMPC: at the controller's 0.2 s, 2 output and 2 input lags plus 20
+#: block means of 50 samples (200 s of input memory, as the 5-s best model), 24-7-1 tanh,
+#: the network predicting the increment y(t+1) - y(t); one-step LM, then LM on the
+#: stacked 1..25-step errors of windows every 25 samples (5 s, the horizon over which
+#: the level's effect on the gain shows).
+CONTROL_PARAMS = {"n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
+                  "input_blocks": (20, 50), "hidden_layer_size": 7, "activation": "tanh",
+                  "predict_increment": True, "loss": "k_step", "horizon": 25,
+                  "window_stride": 25, "max_nfev": 100, "multistep_max_nfev": 60,
+                  "solver": "normal"}
+
+#: Training records of :func:`fit_control_model` (each passed to ``IdentificationConfig``,
+#: concatenated as separate segments): MATLAB's 8000 samples (holds 5-20 s) and 50000
+#: samples with holds of 5-100 s, long enough for the level to settle at small and large
+#: inputs, so Cb and h visit the control region (h down to ~2 at w1 = 0).
+CONTROL_DATA = ({"n_samples": 8000, "seed": 0},
+                {"n_samples": 50_000, "seed": 10, "hold_max": 100.0})
+
+
+def _concatenate(records):
+    from cstrctl.data import IODataset
+
+    starts, offset = [], 0
+    for r in records:
+        starts += [offset + int(s) for s in getattr(r, "segment_starts", (0,))]
+        offset += r.n_samples
+    return IODataset(u=np.concatenate([np.ravel(r.u) for r in records]),
+                     y=np.concatenate([np.ravel(r.y) for r in records]),
+                     dt=records[0].dt, segment_starts=tuple(starts),
+                     metadata={"source": "cstrctl.narx.fit_control_model",
+                               "records": len(records)})
+
+
+def fit_control_model(train=None, *, random_state=0, **overrides):
+    """The NNMPC's prediction model: :data:`CONTROL_PARAMS` on :data:`CONTROL_DATA`.
+
+    A model at the data's (the controller's) sample time whose block-averaged input
+    history carries the slow level ``h``, trained on the horizon's errors on records
+    that reach the control region (about 20 s on 2 cores).
+
+    Parameters
+    ----------
+    train : IODataset or sequence of IODataset, optional
+        Training record(s) at the controller's sample time (several are concatenated as
+        separate segments); by default the records of :data:`CONTROL_DATA` are simulated.
+    random_state : int, default=0
+    **overrides
+        Any :class:`NARXModel` parameter, replacing :data:`CONTROL_PARAMS`.
+
+    Returns
+    -------
+    NARXModel
+        ``u_past`` of :meth:`NARXModel.predict_horizon` must hold
+        ``n_input_history_`` (1002) inputs; the NNMPC keeps that history itself.
+    """
+    if train is None:
+        from cstrctl.data import IdentificationConfig, generate_identification_data
+
+        train = [generate_identification_data(IdentificationConfig(**c))
+                 for c in CONTROL_DATA]
+    if isinstance(train, list | tuple):
+        train = train[0] if len(train) == 1 else _concatenate(train)
+    return NARXModel(**{**CONTROL_PARAMS, **overrides}, random_state=random_state).fit(train)
 
 
 # ------------------------------------------------------------------ structure sweep

@@ -282,10 +282,12 @@ class ControllerSection:
     method : str, default='gauss-newton'
         Optimiser of the NNMPC and the ideal NMPC (see
         :class:`~cstrctl.controllers.NNMPC`).
-    nnmpc_model : {'paper', 'best'}, default='paper'
+    nnmpc_model : {'paper', 'best', 'control'}, default='paper'
         Which identified network the NNMPC predicts with; ``'best'`` needs
         ``network.best_sample_time_multiple = 1`` (the controller runs at the data's
-        sample time).
+        sample time); ``'control'`` is :func:`cstrctl.narx.fit_control_model` (0.2 s
+        with block-averaged input memory, its own records of the run's plant; about
+        20 s more), fitted when the controllers are built.
     bias_correction : {'none', 'one-step', 'parallel'}, default='none'
         Output-bias correction of the NNMPC (see :class:`~cstrctl.controllers.NNMPC`).
     pi_tau_c : float, default=2.0
@@ -318,7 +320,7 @@ class ControllerSection:
         _real("controller.rho", self.rho, low=0)
         _choice("controller.method", self.method,
                 ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab"))
-        _choice("controller.nnmpc_model", self.nnmpc_model, ("paper", "best"))
+        _choice("controller.nnmpc_model", self.nnmpc_model, ("paper", "best", "control"))
         _choice("controller.bias_correction", self.bias_correction,
                 ("none", "one-step", "parallel"))
         _real("controller.pi_tau_c", self.pi_tau_c, low=0, low_open=True)
@@ -925,6 +927,17 @@ def stage_validation(result, progress):
     progress.advance()
 
 
+def _fit_control_model(config):
+    """:func:`cstrctl.narx.fit_control_model` on its records of the run's plant."""
+    from cstrctl import narx
+    from cstrctl.data import IdentificationConfig, generate_identification_data
+
+    shared = _data_params(config)
+    records = [generate_identification_data(IdentificationConfig(**{**shared, **d}))
+               for d in narx.CONTROL_DATA]
+    return _quiet(narx.fit_control_model, records, random_state=config.seeds.training)
+
+
 def make_controllers(config, plant, models):
     """The controllers of a run, by name (fresh objects; ``reset`` happens in the loop)."""
     from cstrctl.controllers import OpenLoop, PIController
@@ -936,8 +949,11 @@ def make_controllers(config, plant, models):
     p = config.plant
     mpc = dict(N1=c.N1, N2=c.N2, Nu=c.Nu, rho=c.rho, u_min=p.u_min, u_max=p.u_max,
                dt=config.data.dt)
+    nnmpc_model = models.get(c.nnmpc_model)
+    if nnmpc_model is None and c.nnmpc_model == "control":
+        nnmpc_model = _fit_control_model(config)
     return {
-        "nnmpc": lambda: NNMPC(models[c.nnmpc_model], NNMPCConfig(
+        "nnmpc": lambda: NNMPC(nnmpc_model, NNMPCConfig(
             method=c.method, bias_correction=c.bias_correction, **mpc)),
         "lmpc": lambda: LinearMPC(plant, LinearMPCConfig(
             operating_input=c.lmpc_operating_input, **mpc)),

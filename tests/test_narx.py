@@ -581,3 +581,18 @@ def test_blocked_predict_horizon_needs_the_long_input_history(blocked, record):
     u, y = record
     with pytest.raises(ValueError, match="n_input_history_ = 18"):
         blocked.predict_horizon(y[:10], u[:9], u[9:16])
+
+
+def test_control_preset_uses_its_parameters(record):
+    from cstrctl.data import IODataset
+    from cstrctl.narx import CONTROL_PARAMS, fit_control_model
+
+    u, y = record
+    part = IODataset(u=np.tile(u, 4), y=np.tile(y, 4), dt=0.2)  # 2400 samples each
+    model = fit_control_model([part, part], max_nfev=3, multistep_max_nfev=2,
+                              input_blocks=(4, 50))
+    assert model.dt_ == pytest.approx(0.2)
+    assert model.n_input_history_ == 2 + 200
+    assert model.n_train_samples_ == 4800
+    assert {k: model.get_params()[k] for k in ("predict_increment", "loss", "horizon")} == {
+        k: CONTROL_PARAMS[k] for k in ("predict_increment", "loss", "horizon")}
