@@ -18,25 +18,14 @@ from __future__ import annotations
 
 import argparse
 import platform
-import statistics
-import time
 
 import numpy as np
+from _timing import median_time
 from scipy.integrate import solve_ivp
 
 from cstrctl import __version__
 from cstrctl.data import IdentificationConfig, generate_identification_data
 from cstrctl.plant import CSTR
-
-
-def median_time(func, repeats):
-    times = []
-    result = None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = func()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), min(times), result
 
 
 def step_per_sample(plant, x0, u, dt):

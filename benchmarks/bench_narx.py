@@ -19,11 +19,11 @@ record of seed 3 (4000 s) gives steadier figures than the 400-s standard record.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 import warnings
 
 import numpy as np
+from _timing import median_time
 from sklearn.exceptions import ConvergenceWarning
 
 from cstrctl.data import IdentificationConfig, generate_identification_data
@@ -39,15 +39,6 @@ from cstrctl.narx import (
 )
 
 
-def _median_time(fn, repeats):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -60,15 +51,15 @@ def main(argv=None):
     X, t = lag_embed(train.u, train.y)
 
     print("fit times (median of", args.repeats, "repeats)")
-    t_mlp, _ = _median_time(lambda: NARXRegressor(7, max_nfev=0, random_state=0).fit(X, t),
-                            args.repeats)
-    t_all, reg = _median_time(lambda: NARXRegressor(7, random_state=0).fit(X, t),
+    t_mlp, _, _ = median_time(lambda: NARXRegressor(7, max_nfev=0, random_state=0).fit(X, t),
                               args.repeats)
+    t_all, _, reg = median_time(lambda: NARXRegressor(7, random_state=0).fit(X, t),
+                                args.repeats)
     res = reg.optimize_result_
     print(f"  4-7-1 on 8000 samples: MLPRegressor init {t_mlp:.2f} s, + LM "
           f"{t_all - t_mlp:.2f} s ({res.nfev} evaluations, {res.n_iter} Jacobians) "
           f"= {t_all:.2f} s")
-    t_paper, paper = _median_time(
+    t_paper, _, paper = median_time(
         lambda: NARXModel(**PAPER_PARAMS, random_state=0).fit(train), args.repeats)
     print(f"  NARXModel paper preset: {t_paper:.2f} s")
     models = [("paper 4-7-1, one-step LM, dt 0.2 s, 8000 samples", paper)]
@@ -76,7 +67,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         big = generate_identification_data(IdentificationConfig(**BEST_DATA))
         t_data = time.perf_counter() - t0
-        t_best, best = _median_time(
+        t_best, _, best = median_time(
             lambda: NARXModel(**BEST_PARAMS, random_state=0).fit(big), args.repeats)
         print(f"  best preset: data ({big.n_samples} samples) {t_data:.2f} s, "
               f"fit {t_best:.2f} s")

@@ -14,25 +14,14 @@ from __future__ import annotations
 
 import argparse
 import platform
-import statistics
-import time
 
 import numpy as np
+from _timing import median_time
 
 from cstrctl import __version__
 from cstrctl.controllers import OpenLoop, PIController
 from cstrctl.plant import CSTR
 from cstrctl.simulation import run_closed_loop, scenario
-
-
-def median_time(func, repeats):
-    times = []
-    result = None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = func()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
 
 
 def main(argv=None):
@@ -45,7 +34,7 @@ def main(argv=None):
           f"{platform.machine()}; steps scenario, {sc.n_samples} samples, "
           f"median of {args.repeats}")
 
-    t_pi, res = median_time(lambda: run_closed_loop(plant, PIController.simc(), sc),
+    t_pi, _, res = median_time(lambda: run_closed_loop(plant, PIController.simc(), sc),
                             args.repeats)
     u = res.u
 
@@ -55,8 +44,8 @@ def main(argv=None):
             x = plant.step(x, uk, sc.dt)
         return x
 
-    t_plant, _ = median_time(plant_only, args.repeats)
-    t_open, _ = median_time(lambda: run_closed_loop(plant, OpenLoop(), sc), args.repeats)
+    t_plant, _, _ = median_time(plant_only, args.repeats)
+    t_open, _, _ = median_time(lambda: run_closed_loop(plant, OpenLoop(), sc), args.repeats)
     n = sc.n_samples
     controller_ms = float(np.median(res.solve_time)) * 1e3
     print(f"closed loop, PI           {t_pi:8.3f} s   {1e3 * t_pi / n:7.3f} ms per sample")
