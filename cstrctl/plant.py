@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,6 +94,11 @@ def _batched_input(u, x):
     if w1.size == 1:
         return np.broadcast_to(w1.reshape(()), x.shape[:-1])
     return w1.reshape(x.shape[:-1])
+
+
+def _check_level(x0):
+    if x0[0] <= 0:
+        raise ValueError(f"`x0` must have a positive level h; got h={x0[0]}.")
 
 
 @dataclass(frozen=True)
@@ -382,8 +388,7 @@ class CSTR:
         x0 = as_float_array("x0", x0, shape=(2,))
         u = as_float_array("u", u, shape=(None,), allow_column=True)
         check_finite_positive("dt", dt)
-        if x0[0] <= 0:
-            raise ValueError(f"`x0` must have a positive level h; got h={x0[0]}.")
+        _check_level(x0)
         x = np.empty((u.size + 1, 2))
         x[0] = x0
         if u.size == 0:
@@ -397,8 +402,21 @@ class CSTR:
         return x
 
     def step(self, x, u, dt, *, rtol=1e-12, atol=1e-14):
-        """The state one sample `dt` after `x` with the input `u` held constant."""
-        return self.simulate(x, [u], dt, rtol=rtol, atol=atol)[1]
+        """The state one sample `dt` after `x` with the input `u` held constant.
+
+        The same as ``simulate(x, [u], dt)[1]`` (same checks, same integrator call), without
+        the bookkeeping of a whole input sequence: the closed-loop runner calls it every
+        sample.
+        """
+        x0 = as_float_array("x0", x, shape=(2,))
+        if not isinstance(u, numbers.Real):  # arrays, lists: the general route
+            return self.simulate(x0, [u], dt, rtol=rtol, atol=atol)[1]
+        w1 = float(u)
+        if not math.isfinite(w1):
+            raise ValueError("`u` must be finite; got NaN or inf.")
+        check_finite_positive("dt", dt)
+        _check_level(x0)
+        return self._integrate(x0, w1, dt, 1, rtol, atol)[0]
 
     def _integrate(self, x0, w1, dt, n_steps, rtol, atol):
         p = self.params

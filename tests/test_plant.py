@@ -341,6 +341,12 @@ class TestSimulate:
             x = plant.step(x, w1, 0.2)
             np.testing.assert_allclose(x, x_sim[k + 1], rtol=0, atol=1e-9)
 
+    @pytest.mark.parametrize("w1", [1.3, np.float64(0.4), 4, [2.5], np.array([0.7])])
+    def test_step_is_one_sample_of_simulate(self, plant, w1):
+        x = np.array([30.25, 21.4764])
+        np.testing.assert_array_equal(plant.step(x, w1, 0.2),
+                                      plant.simulate(x, [w1], 0.2)[1])
+
     def test_one_solver_call_per_constant_stretch(self, plant, monkeypatch):
         calls = []
         real = plant_module.odeint
@@ -483,6 +489,10 @@ PLANT_ERRORS = [
     (lambda p: p.step([30.0, 21.0], 1.0, -0.2), ValueError, "`dt`"),
     (lambda p: p.step([30.0], 1.0, 0.2), ValueError, "`x0` must have shape"),
     (lambda p: p.step([30.0, 21.0], NAN, 0.2), ValueError, "`u` must be finite"),
+    (lambda p: p.step([30.0, 21.0], np.inf, 0.2), ValueError, "`u` must be finite"),
+    (lambda p: p.step([30.0, 21.0], [NAN], 0.2), ValueError, "`u` must be finite"),
+    (lambda p: p.step([0.0, 21.0], 1.0, 0.2), ValueError, "`x0` must have a positive"),
+    (lambda p: p.step([30.0, 21.0], 1.0, "0.2"), TypeError, "`dt`"),
     (lambda p: p.linearize([30.0, 21.0, 0.0], 1.0), ValueError, "`x` must have shape"),
     (lambda p: p.linearize([NAN, 21.0], 1.0), ValueError, "`x` must be finite"),
     (lambda p: p.linearize_discrete([30.0, 21.0], 1.0, 0.0), ValueError, "`dt`"),
