@@ -81,8 +81,10 @@ def rk4_horizon(plant, x0, u, dt, substeps):
     half_c = 0.5 * OUTFLOW_COEFF
     sq = math.sqrt
 
-    def f(h, c, w):
-        # rhs and its Jacobian (A, B) at one point, scalar arithmetic
+    def stage(h, c, w, q):
+        # one RK4 stage: the rhs at (h, c) and the tangent's derivative J @ q + [0 | B],
+        # for the tangent q = (dh/dh0, dh/dc0, dh/du, dc/dh0, dc/dc0, dc/du); scalar
+        # arithmetic (numpy's per-call overhead dominates on two states)
         active = h > h_min
         hh = h if active else h_min
         rh = sq(hh)
@@ -94,10 +96,14 @@ def rk4_horizon(plant, x0, u, dt, substeps):
         a10 = -inflow / (hh * hh) if active else 0.0
         a11 = -(w + w2) / hh - k1 * (1.0 - k2 * c) / (den * den * den)
         b1 = (Cb1 - c) / hh
-        return dh, dc, a00, a10, a11, b1
+        return dh, dc, (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
+                        a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
+                        a10 * q[2] + a11 * q[5] + b1)
 
     n = u.size
     hstep = dt / substeps
+    s = 0.5 * hstep
+    w6 = hstep / 6.0
     h, c = float(x0[0]), float(x0[1])
     y = np.empty(n)
     # per-sample discrete Jacobians: x+ = F(x, u), A_m = dF/dx, B_m = dF/du
@@ -105,39 +111,21 @@ def rk4_horizon(plant, x0, u, dt, substeps):
     Bs = []
     for m in range(n):
         w = float(u[m])
-        # tangent T = [dx/dx0 | dx/du] as 2 x 3, entries t[row][col]
-        p00, p01, p10, p11, g0, g1 = 1.0, 0.0, 0.0, 1.0, 0.0, 0.0
+        # tangent [dx/dx0 | dx/du] over this sample, from the identity; the stages'
+        # tangents are written out (one more helper call per stage: a quarter slower)
+        p00, p01, g0, p10, p11, g1 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0
         for _ in range(substeps):
-            # stage 1
-            f1h, f1c, a00, a10, a11, b1 = f(h, c, w)
-            d1 = (a00 * p00, a00 * p01, a00 * g0 + 1.0,
-                  a10 * p00 + a11 * p10, a10 * p01 + a11 * p11, a10 * g0 + a11 * g1 + b1)
-            # stage 2
-            s = 0.5 * hstep
-            x2h, x2c = h + s * f1h, c + s * f1c
-            q = (p00 + s * d1[0], p01 + s * d1[1], g0 + s * d1[2],
-                 p10 + s * d1[3], p11 + s * d1[4], g1 + s * d1[5])
-            f2h, f2c, a00, a10, a11, b1 = f(x2h, x2c, w)
-            d2 = (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
-                  a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
-                  a10 * q[2] + a11 * q[5] + b1)
-            # stage 3
-            x3h, x3c = h + s * f2h, c + s * f2c
-            q = (p00 + s * d2[0], p01 + s * d2[1], g0 + s * d2[2],
-                 p10 + s * d2[3], p11 + s * d2[4], g1 + s * d2[5])
-            f3h, f3c, a00, a10, a11, b1 = f(x3h, x3c, w)
-            d3 = (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
-                  a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
-                  a10 * q[2] + a11 * q[5] + b1)
-            # stage 4
-            x4h, x4c = h + hstep * f3h, c + hstep * f3c
-            q = (p00 + hstep * d3[0], p01 + hstep * d3[1], g0 + hstep * d3[2],
-                 p10 + hstep * d3[3], p11 + hstep * d3[4], g1 + hstep * d3[5])
-            f4h, f4c, a00, a10, a11, b1 = f(x4h, x4c, w)
-            d4 = (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
-                  a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
-                  a10 * q[2] + a11 * q[5] + b1)
-            w6 = hstep / 6.0
+            f1h, f1c, d1 = stage(h, c, w, (p00, p01, g0, p10, p11, g1))
+            f2h, f2c, d2 = stage(h + s * f1h, c + s * f1c, w,
+                                 (p00 + s * d1[0], p01 + s * d1[1], g0 + s * d1[2],
+                                  p10 + s * d1[3], p11 + s * d1[4], g1 + s * d1[5]))
+            f3h, f3c, d3 = stage(h + s * f2h, c + s * f2c, w,
+                                 (p00 + s * d2[0], p01 + s * d2[1], g0 + s * d2[2],
+                                  p10 + s * d2[3], p11 + s * d2[4], g1 + s * d2[5]))
+            f4h, f4c, d4 = stage(h + hstep * f3h, c + hstep * f3c, w,
+                                 (p00 + hstep * d3[0], p01 + hstep * d3[1],
+                                  g0 + hstep * d3[2], p10 + hstep * d3[3],
+                                  p11 + hstep * d3[4], g1 + hstep * d3[5]))
             h = h + w6 * (f1h + 2.0 * f2h + 2.0 * f3h + f4h)
             c = c + w6 * (f1c + 2.0 * f2c + 2.0 * f3c + f4c)
             p00 += w6 * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0])
