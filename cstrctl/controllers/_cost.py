@@ -318,6 +318,13 @@ class RecedingHorizonMixin:
             return r_ref
         return r
 
+    @staticmethod
+    def _info(solution):
+        """The step diagnostics of an :class:`MPCSolution`."""
+        return StepInfo(success=solution.success, status=solution.status,
+                        message=solution.message, cost=solution.cost,
+                        iterations=solution.iterations)
+
     def _fallback(self):
         """The next move of the shifted last plan (the last input when there is none)."""
         if self._plan is None:
@@ -545,8 +552,3 @@ class PredictiveController(RecedingHorizonMixin, Controller):
             lam_q = -slope * lam ** 2 / denom if denom > 0 else 0.5 * lam
             lam = min(0.5 * lam, max(0.1 * lam, lam_q))
         return v, J, fun(v)[1]
-
-    def _info(self, solution):
-        return StepInfo(success=solution.success, status=solution.status,
-                        message=solution.message, cost=solution.cost,
-                        iterations=solution.iterations)

@@ -16,7 +16,7 @@ import numpy as np
 
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._cost import HorizonCost, MPCConfig, MPCSolution, RecedingHorizonMixin
-from cstrctl.controllers.base import Controller, StepInfo
+from cstrctl.controllers.base import Controller
 from cstrctl.plant import CSTR
 
 __all__ = ["LinearMPC", "LinearMPCConfig"]
@@ -261,9 +261,7 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         if self._plan is not None:
             warm = np.concatenate([self._plan[1:], self._plan[-1:]])
         solution = self._solve(self._dx, self._d, self._take_reference(r), self.u_last, warm)
-        info = StepInfo(success=solution.success, status=solution.status,
-                        message=solution.message, cost=solution.cost,
-                        iterations=solution.iterations)
+        info = self._info(solution)
         if solution.success:
             self._plan = solution.u
             return float(solution.u[0]), info
