@@ -59,6 +59,7 @@ __all__ = [
     "NARXModel",
     "NARXRegressor",
     "SweepResult",
+    "concatenate_records",
     "decimate_io",
     "fit_best_model",
     "fit_control_model",
@@ -578,6 +579,11 @@ class NARXModel(BaseEstimator):
     def _n_inputs(self):
         """Network inputs: output lags, dense input lags, block means."""
         return self.n_output_lags + self.n_input_lags + len(block_lengths(self._blocks()))
+
+    @property
+    def n_network_inputs(self):
+        """Inputs of the network: output lags, input lags and input block means."""
+        return self._n_inputs()
 
     def _structure(self):
         """The fixed linear maps ``(transform, skip)`` of the regressor (or None)."""
@@ -1186,7 +1192,20 @@ CONTROL_DATA = ({"n_samples": 8000, "seed": 0},
                 {"n_samples": 50_000, "seed": 10, "hold_max": 100.0})
 
 
-def _concatenate(records):
+def concatenate_records(records):
+    """Records joined end to end as one IODataset whose segments keep them apart.
+
+    Parameters
+    ----------
+    records : sequence of IODataset
+        Records at the same sample time.
+
+    Returns
+    -------
+    IODataset
+        With ``segment_starts`` at every record's (and every record's own segments')
+        start, so no lag window straddles a join.
+    """
     from cstrctl.data import IODataset
 
     starts, offset = [], 0
@@ -1196,7 +1215,7 @@ def _concatenate(records):
     return IODataset(u=np.concatenate([np.ravel(r.u) for r in records]),
                      y=np.concatenate([np.ravel(r.y) for r in records]),
                      dt=records[0].dt, segment_starts=tuple(starts),
-                     metadata={"source": "cstrctl.narx.fit_control_model",
+                     metadata={"source": "cstrctl.narx.concatenate_records",
                                "records": len(records)})
 
 
@@ -1228,7 +1247,7 @@ def fit_control_model(train=None, *, random_state=0, **overrides):
         train = [generate_identification_data(IdentificationConfig(**c))
                  for c in CONTROL_DATA]
     if isinstance(train, list | tuple):
-        train = train[0] if len(train) == 1 else _concatenate(train)
+        train = train[0] if len(train) == 1 else concatenate_records(train)
     return NARXModel(**{**CONTROL_PARAMS, **overrides}, random_state=random_state).fit(train)
 
 

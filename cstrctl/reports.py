@@ -238,8 +238,7 @@ def controller_labels(config, models=None):
     model = ""
     if models and c.nnmpc_model in models:
         m = models[c.nnmpc_model]
-        model = (f"{c.nnmpc_model} {m.n_output_lags + m.n_input_lags}-"
-                 f"{m.hidden_layer_size}-1 NARX, ")
+        model = f"{c.nnmpc_model} {m.n_network_inputs}-{m.hidden_layer_size}-1 NARX, "
     return {"nnmpc": f"NNMPC ({model}{mpc}, {c.method})",
             "lmpc": f"linear MPC (linearised at w1={c.lmpc_operating_input:g}, {mpc})",
             "pi": None,  # the PI controller's own label carries its tuning
@@ -322,10 +321,11 @@ def _metrics_table(result):
 
 def structure_text(name, model):
     """E.g. ``'paper: 4-7-1 NARX (na=2, nb=2, nk=0, dt=0.2 s), one_step loss'``."""
-    n_in = model.n_output_lags + model.n_input_lags
-    return (f"{name}: {n_in}-{model.hidden_layer_size}-1 NARX (na={model.n_output_lags}, "
-            f"nb={model.n_input_lags}, nk={model.input_delay}, dt={model.dt_:g} s), "
-            f"{model.loss} loss")
+    blocks = (f", {model.n_network_inputs - model.n_output_lags - model.n_input_lags} "
+              "input block means" if model.input_blocks is not None else "")
+    return (f"{name}: {model.n_network_inputs}-{model.hidden_layer_size}-1 NARX "
+            f"(na={model.n_output_lags}, nb={model.n_input_lags}, nk={model.input_delay}"
+            f"{blocks}, dt={model.dt_:g} s), {model.loss} loss")
 
 
 _KINDS = (("one_step", "one-step-ahead (figures 4-5)"), ("k_step", "k-step-ahead"),

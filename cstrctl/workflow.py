@@ -114,6 +114,10 @@ class DataSection:
     best_n_samples : int, default=100000
         Record of the best recipe (:data:`cstrctl.narx.BEST_DATA`); its last
         `validation_fraction` is its validation block.
+    control_n_samples : int, default=50000
+        Long-hold record (holds up to 100 s, :data:`cstrctl.narx.CONTROL_DATA`) that the
+        NNMPC's control model is trained on besides the training record; a separate
+        record a fifth as long (seed ``seeds.control_data + 1``) is its validation block.
     dt : float, default=0.2
         Sample time (s).
     excitation : {'random_steps', 'aprbs', 'prbs'}, default='random_steps'
@@ -129,6 +133,7 @@ class DataSection:
     n_samples: int = 8000
     test_n_samples: int = 10000
     best_n_samples: int = 100_000
+    control_n_samples: int = 50_000
     dt: float = 0.2
     excitation: str = "random_steps"
     hold_min: float = 5.0
@@ -140,6 +145,7 @@ class DataSection:
         _int("data.n_samples", self.n_samples, 200)
         _int("data.test_n_samples", self.test_n_samples, 100)
         _int("data.best_n_samples", self.best_n_samples, 200)
+        _int("data.control_n_samples", self.control_n_samples, 5000)
         _real("data.dt", self.dt, low=0, low_open=True)
         _choice("data.excitation", self.excitation, ("random_steps", "aprbs", "prbs"))
         _real("data.hold_min", self.hold_min, low=0, low_open=True)
@@ -163,7 +169,7 @@ class NetworkSection:
         Input delay ``nk`` of every network.
     activation : {'tanh', 'logistic'}, default='tanh'
         Hidden activation of every network.
-    best_n_hidden, best_n_output_lags, best_n_input_lags : int, default=7, 2, 16
+    best_n_hidden, best_n_output_lags, best_n_input_lags : int, default=7, 2, 40
         Structure of the best recipe (:data:`cstrctl.narx.BEST_PARAMS`).
     best_sample_time_multiple : int, default=25
         The best model's sample time in data samples (25 x 0.2 s = 5 s); its k-step and
@@ -184,7 +190,7 @@ class NetworkSection:
     activation: str = "tanh"
     best_n_hidden: int = 7
     best_n_output_lags: int = 2
-    best_n_input_lags: int = 16
+    best_n_input_lags: int = 40
     best_sample_time_multiple: int = 25
     best_loss: str = "one_step"
     sweep_hidden: tuple = (1, 2, 3, 5, 7, 10, 15)
@@ -222,6 +228,8 @@ class TrainingSection:
         Spacing of the k-step windows (samples).
     multistep_max_iter : int, default=100
         Residual evaluations of the multi-step LM stage.
+    best_lm_max_iter : int, default=600
+        Residual evaluations of the best recipe's LM (:data:`cstrctl.narx.BEST_PARAMS`).
     sweep_criterion : {'val_one_step', 'val_k_step', 'val_free_run'}, default='val_one_step'
         Validation error that picks the sweep's best hidden size.
     """
@@ -232,6 +240,7 @@ class TrainingSection:
     horizon: int = 7
     window_stride: int = 1
     multistep_max_iter: int = 100
+    best_lm_max_iter: int = 600
     sweep_criterion: str = "val_one_step"
 
     def __post_init__(self):
@@ -241,6 +250,7 @@ class TrainingSection:
         _int("training.horizon", self.horizon, 1)
         _int("training.window_stride", self.window_stride, 1)
         _int("training.multistep_max_iter", self.multistep_max_iter, 0)
+        _int("training.best_lm_max_iter", self.best_lm_max_iter, 0)
         _choice("training.sweep_criterion", self.sweep_criterion,
                 ("val_one_step", "val_k_step", "val_free_run"))
 
@@ -282,12 +292,13 @@ class ControllerSection:
     method : str, default='gauss-newton'
         Optimiser of the NNMPC and the ideal NMPC (see
         :class:`~cstrctl.controllers.NNMPC`).
-    nnmpc_model : {'paper', 'best', 'control'}, default='paper'
-        Which identified network the NNMPC predicts with; ``'best'`` needs
+    nnmpc_model : {'control', 'paper', 'best'}, default='control'
+        Which identified network the NNMPC predicts with: ``'control'`` is
+        :func:`cstrctl.narx.fit_control_model` (0.2 s, block-averaged input memory,
+        trained on the horizon's errors on records that reach the control region);
+        ``'paper'`` the 4-7-1 network; ``'best'`` needs
         ``network.best_sample_time_multiple = 1`` (the controller runs at the data's
-        sample time); ``'control'`` is :func:`cstrctl.narx.fit_control_model` (0.2 s
-        with block-averaged input memory, its own records of the run's plant; about
-        20 s more), fitted when the controllers are built.
+        sample time).
     bias_correction : {'none', 'one-step', 'parallel'}, default='none'
         Output-bias correction of the NNMPC (see :class:`~cstrctl.controllers.NNMPC`).
     pi_tau_c : float, default=2.0
@@ -301,7 +312,7 @@ class ControllerSection:
     Nu: int = 2
     rho: float = 0.05
     method: str = "gauss-newton"
-    nnmpc_model: str = "paper"
+    nnmpc_model: str = "control"
     bias_correction: str = "none"
     pi_tau_c: float = 2.0
     lmpc_operating_input: float = 1.0
@@ -320,7 +331,7 @@ class ControllerSection:
         _real("controller.rho", self.rho, low=0)
         _choice("controller.method", self.method,
                 ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab"))
-        _choice("controller.nnmpc_model", self.nnmpc_model, ("paper", "best", "control"))
+        _choice("controller.nnmpc_model", self.nnmpc_model, ("control", "paper", "best"))
         _choice("controller.bias_correction", self.bias_correction,
                 ("none", "one-step", "parallel"))
         _real("controller.pi_tau_c", self.pi_tau_c, low=0, low_open=True)
@@ -365,6 +376,8 @@ class SeedSection:
         Test record.
     best_data : int, default=2
         Record of the best recipe (:data:`cstrctl.narx.BEST_DATA`).
+    control_data : int, default=10
+        Long-hold record of the control model (its validation record: this seed + 1).
     training : int, default=0
         Network initialisation.
     scenarios : int, default=0
@@ -374,6 +387,7 @@ class SeedSection:
     data: int = 0
     test_data: int = 1
     best_data: int = 2
+    control_data: int = 10
     training: int = 0
     scenarios: int = 0
 
@@ -435,20 +449,31 @@ class RunConfig:
 
     def _check_record_lengths(self):
         """Every record must be long enough for the validation of the model it tests."""
+        from cstrctl.narx import CONTROL_PARAMS
+
         d, net, v = self.data, self.network, self.validation
         need_corr = 4 * (v.max_lag + 1)  # cstrctl.validation's minimum for the tests
+        n_blocks, block_length = CONTROL_PARAMS["input_blocks"]
         models = {"paper": (1, max(net.n_output_lags, net.n_input_lags + net.input_delay)),
                   "best": (net.best_sample_time_multiple,
                            max(net.best_n_output_lags,
-                               net.best_n_input_lags + net.input_delay))}
+                               net.best_n_input_lags + net.input_delay)),
+                  "control": (1, CONTROL_PARAMS["n_input_lags"] + n_blocks * block_length)}
         records = {"paper": (("data.n_samples", d.n_samples),
                              ("data.test_n_samples", d.test_n_samples)),
                    "best": (("data.best_n_samples", d.best_n_samples),
-                            ("data.test_n_samples", d.test_n_samples))}
+                            ("data.test_n_samples", d.test_n_samples)),
+                   "control": (("data.control_n_samples", d.control_n_samples),
+                               ("data.test_n_samples", d.test_n_samples))}
         for name, (multiple, max_lag) in models.items():
             for key, n in records[name]:
-                blocks = [n] if key == "data.test_n_samples" else [
-                    round(n * (1 - d.validation_fraction)), round(n * d.validation_fraction)]
+                if key == "data.test_n_samples":
+                    blocks = [n]
+                elif key == "data.control_n_samples":
+                    blocks = [n // 5]  # its held-out validation record
+                else:
+                    blocks = [round(n * (1 - d.validation_fraction)),
+                              round(n * d.validation_fraction)]
                 shortest = min(blocks) // multiple
                 need = max_lag + max(need_corr, v.k_step)
                 if shortest < need:
@@ -508,13 +533,16 @@ class RunConfig:
 
         Changes (documented in the README): 3000 training samples, a 5000-sample test
         record, 20000 samples for the best recipe, the sweep reduced to hidden sizes 3
-        and 7, fewer training iterations (sklearn 100, LM 50), every scenario cut to 40 s.
+        and 7, fewer training iterations (sklearn 100, LM 50, best recipe 100), 15 000
+        long-hold samples for the control model, every scenario cut to 40 s.
         """
         return self.replace(
-            data={"n_samples": 3000, "test_n_samples": 5000, "best_n_samples": 20_000},
+            data={"n_samples": 3000, "test_n_samples": 5000, "best_n_samples": 20_000,
+                  "control_n_samples": 15_000},
             network={"sweep_hidden": (3, 7), "sweep_output_lags": (2,),
                      "sweep_input_lags": (2,)},
-            training={"sklearn_max_iter": 100, "lm_max_iter": 50, "multistep_max_iter": 30},
+            training={"sklearn_max_iter": 100, "lm_max_iter": 50, "multistep_max_iter": 30,
+                      "best_lm_max_iter": 100},
             scenarios={"duration": 40.0})
 
 
@@ -700,9 +728,12 @@ class RunResult:
         The identification record, its time-ordered split, and the test record.
     best_train, best_validation : IODataset
         The record of the best recipe, split in time order.
+    control_train, control_validation : IODataset
+        The control model's training records (joined) and its held-out record.
     models : dict
         ``{structure: NARXModel}``; ``"paper"`` is the 4-7-1 network, ``"best"`` the best
-        recipe of :func:`cstrctl.narx.fit_best_model`.
+        recipe of :func:`cstrctl.narx.fit_best_model`, ``"control"`` the NNMPC's model
+        of :func:`cstrctl.narx.fit_control_model`.
     identification : dict
         ``{structure: ValidationResult}`` (see :func:`cstrctl.validation.validate_model`).
     sweep : cstrctl.narx.SweepResult or None
@@ -720,6 +751,8 @@ class RunResult:
     test: object = None
     best_train: object = None
     best_validation: object = None
+    control_train: object = None
+    control_validation: object = None
     models: dict = field(default_factory=dict)
     identification: dict = field(default_factory=dict)
     sweep: object = None
@@ -822,7 +855,7 @@ class _Progress:
 
 
 def _n_units(config):
-    return 1 + 3 + 1 + len(config.scenarios.names) * len(CONTROLLERS) + 1
+    return 1 + 4 + 1 + len(config.scenarios.names) * len(CONTROLLERS) + 1
 
 
 def _data_params(config):
@@ -892,7 +925,12 @@ def stage_identification(result, progress):
         hidden_layer_size=net.best_n_hidden, n_output_lags=net.best_n_output_lags,
         n_input_lags=net.best_n_input_lags, sample_time_multiple=net.best_sample_time_multiple,
         loss=net.best_loss, horizon=tr.horizon, window_stride=tr.window_stride,
-        multistep_max_nfev=tr.multistep_max_iter, **common)
+        multistep_max_nfev=tr.multistep_max_iter, **{**common, "max_nfev": tr.best_lm_max_iter})
+    progress.advance()
+    progress.stage("NARX: control model")
+    result.control_train, result.control_validation = control_records(c)
+    result.models["control"] = _quiet(narx.fit_control_model, result.control_train,
+                                      random_state=seed)
     progress.advance()
 
 
@@ -918,7 +956,8 @@ def stage_validation(result, progress):
     progress.stage("validation")
     v = result.config.validation
     own = {"paper": (result.train, result.validation),
-           "best": (result.best_train, result.best_validation)}
+           "best": (result.best_train, result.best_validation),
+           "control": (result.control_train, result.control_validation)}
     for name, model in result.models.items():
         train, validation = own[name]
         records = {"training": train, "validation": validation, "test": result.test}
@@ -927,15 +966,28 @@ def stage_validation(result, progress):
     progress.advance()
 
 
-def _fit_control_model(config):
-    """:func:`cstrctl.narx.fit_control_model` on its records of the run's plant."""
+def control_records(config):
+    """Training records of the control model and its held-out validation record.
+
+    Training: the run's training record and a long-hold record
+    (:data:`cstrctl.narx.CONTROL_DATA`: holds up to 100 s, so the level settles at small
+    and large inputs); validation: another long-hold record, a fifth as long.
+    """
     from cstrctl import narx
     from cstrctl.data import IdentificationConfig, generate_identification_data
 
+    d, s = config.data, config.seeds
     shared = _data_params(config)
-    records = [generate_identification_data(IdentificationConfig(**{**shared, **d}))
-               for d in narx.CONTROL_DATA]
-    return _quiet(narx.fit_control_model, records, random_state=config.seeds.training)
+    long_hold = {**shared, "hold_max": narx.CONTROL_DATA[1]["hold_max"]}
+
+    def record(**fields):
+        return generate_identification_data(IdentificationConfig(**fields))
+
+    train = [record(**shared, n_samples=d.n_samples, seed=s.data),
+             record(**long_hold, n_samples=d.control_n_samples, seed=s.control_data)]
+    validation = record(**long_hold, n_samples=d.control_n_samples // 5,
+                        seed=s.control_data + 1)
+    return narx.concatenate_records(train), validation
 
 
 def make_controllers(config, plant, models):
@@ -950,8 +1002,6 @@ def make_controllers(config, plant, models):
     mpc = dict(N1=c.N1, N2=c.N2, Nu=c.Nu, rho=c.rho, u_min=p.u_min, u_max=p.u_max,
                dt=config.data.dt)
     nnmpc_model = models.get(c.nnmpc_model)
-    if nnmpc_model is None and c.nnmpc_model == "control":
-        nnmpc_model = _fit_control_model(config)
     return {
         "nnmpc": lambda: NNMPC(nnmpc_model, NNMPCConfig(
             method=c.method, bias_correction=c.bias_correction, **mpc)),

@@ -189,10 +189,10 @@ def _pdf_pages(path):
 
 def expected_pages(config):
     """Title, configuration, steady-state map, data (figure 2), hidden-size sweep; per
-    structure (paper, best) one-step (figures 4-5), k-step, free-run and correlation
-    pages; identification and Billings tables; per scenario figures 7-8 and every
-    controller; the closed-loop metrics table."""
-    return 5 + 2 * 4 + 2 + 2 * len(config.scenarios.names) + 1
+    structure (paper, best, control) one-step (figures 4-5), k-step, free-run and
+    correlation pages; identification and Billings tables; per scenario figures 7-8 and
+    every controller; the closed-loop metrics table."""
+    return 5 + 3 * 4 + 2 + 2 * len(config.scenarios.names) + 1
 
 
 @pytest.fixture(scope="module")
@@ -233,9 +233,9 @@ def test_quick_run_pdf_and_figures(quick_run):
     out, _ = quick_run
     summary = json.loads((out / "summary.json").read_text())
     n_pages = expected_pages(RunConfig().quick())
-    # title, configuration, map, data, sweep, 4 pages for each of 2 models, 2 tables,
+    # title, configuration, map, data, sweep, 4 pages for each of 3 models, 2 tables,
     # 2 pages for each of 5 scenarios, the metrics table
-    assert n_pages == 26
+    assert n_pages == 30
     assert summary["report"]["n_pages"] == n_pages == len(summary["report"]["pages"])
     if shutil.which("pdfinfo"):
         assert _pdf_pages(out / "report.pdf") == n_pages
