@@ -365,7 +365,7 @@ def _identification_tables(report, result):
     rows = []
     for name, val in result.identification.items():
         model = result.models[name]
-        n_in = model.n_output_lags + model.n_input_lags
+        n_in = model.n_network_inputs
         row = [f"{name} ({n_in}-{model.hidden_layer_size}-1, dt {model.dt_:g} s)",
                model.hidden_layer_size * (n_in + 2) + 1]
         for record in ("training", "validation", "test"):
@@ -381,7 +381,8 @@ def _identification_tables(report, result):
         col_widths=[2.4] + [1.0] * (len(header) - 1),
         notes=f"NRMSE of one-step, {k}-step-ahead (k samples at each model's sample time dt) "
               "and free-run predictions on each model's training block and validation block "
-              "(last 25 % of its record) and on the common test record; 0 is perfect, 1 is "
+              "(last 25 % of its record; for the control model a held-out long-hold record) "
+              "and on the common test record; 0 is perfect, 1 is "
               "no better than the mean. Billings: correlation "
               "tests passed (of 5 Billings-Voon + 2 Billings-Zhu) and the overall verdict at "
               "family-wise level 5 % (Bonferroni)."), png=False)
