@@ -517,12 +517,18 @@ class _OtherLags(LinearARX):
     n_output_lags = 3
 
 
+class _NoInputHistory(LinearARX):
+    n_input_history_ = 0   # fewer past inputs than its own lags read
+
+
 @pytest.mark.parametrize(("model", "config", "exc", "match"), [
     (LinearARX(), NNMPCConfig(n_output_lags=3), ValueError, r"`model.n_output_lags` must be 3"),
     (_OtherLags(), NNMPCConfig(n_output_lags=2), ValueError, "`model.n_output_lags` must be 2"),
     (LinearARX(), NNMPCConfig(input_delay=1), ValueError, "`model.input_delay` must be 1"),
     (LinearARX(dt=0.1), NNMPCConfig(), ValueError, r"`model.dt_` must equal"),
     (object(), NNMPCConfig(), TypeError, "lacks"),
+    (_NoInputHistory(), NNMPCConfig(), ValueError, r"`model.n_input_history_` must be an "
+     r"integer >= n_input_lags \+ input_delay = 2; got 0"),
     (LinearARX(), MPCConfig(), TypeError, "`config` must be an NNMPCConfig"),
 ])
 def test_bad_models(model, config, exc, match):

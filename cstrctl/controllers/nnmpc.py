@@ -117,6 +117,14 @@ def _check_model(model, config):
             raise ValueError(f"`model.{name}` must be {expected} (set in the config); "
                              f"got {value}.")
         lags[name] = int(value)
+    # past inputs the model reads (long with block-averaged input memory)
+    minimum = lags["n_input_lags"] + lags["input_delay"]
+    n_hist = getattr(model, "n_input_history_", minimum)
+    if isinstance(n_hist, bool) or not isinstance(n_hist, numbers.Integral) \
+            or n_hist < minimum:
+        raise ValueError(f"`model.n_input_history_` must be an integer >= n_input_lags + "
+                         f"input_delay = {minimum}; got {n_hist!r}.")
+    lags["n_input_history"] = int(n_hist)
     dt = float(model.dt_)
     if not np.isclose(dt, config.dt, rtol=1e-9, atol=0.0):
         raise ValueError(f"`model.dt_` must equal the controller's sample time dt={config.dt}; "
@@ -171,9 +179,7 @@ class NNMPC(PredictiveController):
                          matlab_alpha=config.matlab_alpha)
         self.model = model
         self._na = lags["n_output_lags"]
-        # past inputs the model reads (long with block-averaged input memory)
-        self._nu_hist = int(getattr(model, "n_input_history_",
-                                    lags["n_input_lags"] + lags["input_delay"]))
+        self._nu_hist = lags["n_input_history"]
         self._y_past = None     # measured outputs, most recent last
         self._y_model = None    # the model's own outputs ('parallel' correction)
         self._u_past = None
@@ -224,9 +230,9 @@ class NNMPC(PredictiveController):
         """
         y_past = as_float_array("y_past", y_past, shape=(None,))
         u_past = as_float_array("u_past", u_past, shape=(None,))
-        if y_past.size < self._na or u_past.size < max(self._nu_hist, 1):
+        if y_past.size < self._na or u_past.size < self._nu_hist:
             raise ValueError(f"`y_past` and `u_past` need at least {self._na} and "
-                             f"{max(self._nu_hist, 1)} samples; got {y_past.size} and "
+                             f"{self._nu_hist} samples; got {y_past.size} and "
                              f"{u_past.size}.")
         saved = (self._y_past, self._y_model, self._u_past, self._plan, self._bias)
         self._y_past = self._y_model = y_past
