@@ -1056,18 +1056,35 @@ class NARXModel(BaseEstimator):
             if theta.shape != (_net.n_params(n_in, n_h),) or x_mean.shape != (n_in,) \
                     or x_scale.shape != (n_in,):
                 raise ValueError("array shapes do not match the parameters")
+            if not (np.isfinite(theta).all() and np.isfinite(x_mean).all()
+                    and np.isfinite(x_scale).all() and (x_scale > 0).all()):
+                raise ValueError("`theta`, `x_mean` and `x_scale` must be finite and "
+                                 "`x_scale` > 0")
+            y_mean = float(meta["y_mean_"])
+            if not np.isfinite(y_mean):
+                raise ValueError(f"`y_mean_` must be finite; got {y_mean}")
+            y_scale = check_finite_positive("y_scale_", meta["y_scale_"])
+            dt = check_finite_positive("dt_", meta["dt_"])
+            data_dt = check_finite_positive("data_dt_", meta["data_dt_"])
+            if not np.isclose(dt, data_dt * model.sample_time_multiple, rtol=1e-9, atol=0):
+                raise ValueError(f"`dt_` must be sample_time_multiple * data_dt_ = "
+                                 f"{data_dt * model.sample_time_multiple}; got {dt}")
+            max_lag = _max_lag(model.n_output_lags, nb, nk, model._blocks())
+            if meta["max_lag_"] != max_lag:
+                raise ValueError(f"`max_lag_` must be {max_lag} for these lags; got "
+                                 f"{meta['max_lag_']!r}")
             reg = model._make_regressor(early_stopping=False)
             reg._set_weights(theta, n_in)
             reg.x_mean_, reg.x_scale_ = x_mean, x_scale
-            reg.y_mean_, reg.y_scale_ = float(meta["y_mean_"]), float(meta["y_scale_"])
+            reg.y_mean_, reg.y_scale_ = y_mean, y_scale
             reg.n_features_in_ = n_in
             reg.n_params_ = theta.size
             reg.init_n_iter_ = 0
             reg.optimize_result_ = None
             model.regressor_ = reg
-            model.dt_ = float(meta["dt_"])
-            model.data_dt_ = float(meta["data_dt_"])
-            model.max_lag_ = int(meta["max_lag_"])
+            model.dt_ = dt
+            model.data_dt_ = data_dt
+            model.max_lag_ = max_lag
             model.n_input_history_ = nb + nk + _block_span(model._blocks())
             model.n_train_samples_ = int(meta["n_train_samples_"])
             model.optimize_result_ = None

@@ -253,11 +253,23 @@ def _foreign_files(tmp_path, fitted):
         {**meta, "format_version": 99}))})
     bad_shape = tmp_path / "bad_shape.npz"
     np.savez(bad_shape, **{**arrays, "theta": arrays["theta"][:-1]})
+    files = {}
+    for name, change in {"zero_x_scale": {"x_scale": 0 * arrays["x_scale"]},
+                         "nan_theta": {"theta": np.full_like(arrays["theta"], np.nan)},
+                         "nan_y_scale": {"y_scale_": float("nan")},
+                         "negative_dt": {"dt_": -meta["dt_"], "data_dt_": -meta["data_dt_"]},
+                         "wrong_dt": {"dt_": 2 * meta["dt_"]},
+                         "wrong_max_lag": {"max_lag_": 0}}.items():
+        files[name] = tmp_path / f"{name}.npz"
+        new_meta = {**meta, **{k: v for k, v in change.items() if k in meta}}
+        new_arrays = {k: v for k, v in change.items() if k not in meta}
+        np.savez(files[name], **{**arrays, **new_arrays,
+                                 "metadata": np.array(json.dumps(new_meta))})
     truncated = tmp_path / "truncated.npz"
     truncated.write_bytes(good.read_bytes()[:100])
     return {"text": text, "other": other, "wrong_format": wrong_format,
             "wrong_version": wrong_version, "bad_shape": bad_shape, "truncated": truncated,
-            "missing": tmp_path / "missing.npz"}
+            "missing": tmp_path / "missing.npz", **files}
 
 
 @pytest.mark.parametrize(("which", "match"), [
@@ -268,6 +280,12 @@ def _foreign_files(tmp_path, fitted):
     ("bad_shape", "corrupt content"),
     ("truncated", "not a cstrctl NARX model file"),
     ("missing", "not a cstrctl NARX model file"),
+    ("zero_x_scale", r"corrupt content: .*`x_scale` > 0"),
+    ("nan_theta", r"corrupt content: `theta`, `x_mean` and `x_scale` must be finite"),
+    ("nan_y_scale", r"corrupt content: `y_scale_` must be a finite number > 0; got nan"),
+    ("negative_dt", r"corrupt content: `dt_` must be a finite number > 0"),
+    ("wrong_dt", r"corrupt content: `dt_` must be sample_time_multiple \* data_dt_"),
+    ("wrong_max_lag", r"corrupt content: `max_lag_` must be 2 for these lags; got 0"),
 ])
 def test_load_rejects_foreign_files(tmp_path, fitted, which, match):
     path = _foreign_files(tmp_path, fitted)[which]
