@@ -945,9 +945,12 @@ class NARXModel(BaseEstimator):
         dH = H * (1.0 - H) if logistic else 1.0 - H * H
         Vd = dH * v
         Gy = Vd @ Ay.T + ly  # (N, na): d f_i / d y-lags
-        Gu = Vd @ Au.T + lu  # (N, nb): d f_i / d u-lags
+        # only lags l <= i - nk < N - nk can hold a planned input; the others (most of a
+        # long block memory) read past inputs only and do not enter the Jacobian
+        K = max(0, min(nb, N - nk))
+        Gu = Vd @ Au[:K].T + lu[:K]  # (N, K): d f_i / d u-lags
         D = np.zeros((na + N, N))  # d ybuf / d u_future
-        rows = idx - p  # index of u_future in each input lag (negative: a past input)
+        rows = idx[:, :K] - p  # index of u_future in each input lag (negative: past input)
         valid = rows >= 0
         for i in range(N):
             d = Gy[i] @ D[i:na + i][::-1]
