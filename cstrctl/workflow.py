@@ -928,7 +928,7 @@ def stage_identification(result, progress):
         multistep_max_nfev=tr.multistep_max_iter, **{**common, "max_nfev": tr.best_lm_max_iter})
     progress.advance()
     progress.stage("NARX: control model")
-    result.control_train, result.control_validation = control_records(c)
+    result.control_train, result.control_validation = control_records(c, result.data)
     result.models["control"] = _quiet(narx.fit_control_model, result.control_train,
                                       random_state=seed)
     progress.advance()
@@ -966,12 +966,13 @@ def stage_validation(result, progress):
     progress.advance()
 
 
-def control_records(config):
+def control_records(config, data):
     """Training records of the control model and its held-out validation record.
 
-    Training: the run's training record and a long-hold record
-    (:data:`cstrctl.narx.CONTROL_DATA`: holds up to 100 s, so the level settles at small
-    and large inputs); validation: another long-hold record, a fifth as long.
+    Training: the run's identification record `data` (an IODataset, before its split)
+    and a long-hold record (:data:`cstrctl.narx.CONTROL_DATA`: holds up to 100 s, so the
+    level settles at small and large inputs); validation: another long-hold record, a
+    fifth as long.
     """
     from cstrctl import narx
     from cstrctl.data import IdentificationConfig, generate_identification_data
@@ -983,8 +984,7 @@ def control_records(config):
     def record(**fields):
         return generate_identification_data(IdentificationConfig(**fields))
 
-    train = [record(**shared, n_samples=d.n_samples, seed=s.data),
-             record(**long_hold, n_samples=d.control_n_samples, seed=s.control_data)]
+    train = [data, record(**long_hold, n_samples=d.control_n_samples, seed=s.control_data)]
     validation = record(**long_hold, n_samples=d.control_n_samples // 5,
                         seed=s.control_data + 1)
     return narx.concatenate_records(train), validation
