@@ -16,7 +16,7 @@ Private module: the public configuration classes are re-exported by the controll
 from __future__ import annotations
 
 import abc
-import contextlib
+import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -32,27 +32,21 @@ __all__ = ["METHODS", "HorizonCost", "MPCConfig", "MPCSolution", "PredictiveCont
 #: Optimisation methods of the nonlinear MPCs (NNMPC and ideal NMPC).
 METHODS = ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab")
 
-_THREADPOOLS = []
+@functools.cache
+def _threadpools():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
 
 
 def single_threaded_blas():
-    """A context limiting BLAS to one thread (no-op without threadpoolctl).
+    """A context limiting BLAS to one thread (threadpoolctl, a declared dependency).
 
     SciPy's L-BFGS-B calls LAPACK on its tiny matrices; a multi-threaded OpenBLAS on a busy
     machine then spends milliseconds synchronising threads per call (measured: 24 ms
     instead of 0.4 ms per solve on two loaded cores). Limiting costs about 20 us.
     """
-    if not _THREADPOOLS:
-        try:
-            from threadpoolctl import ThreadpoolController
-        except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-            _THREADPOOLS.append(None)
-        else:
-            _THREADPOOLS.append(ThreadpoolController())
-    controller = _THREADPOOLS[0]
-    if controller is None:  # pragma: no cover
-        return contextlib.nullcontext()
-    return controller.limit(limits=1, user_api="blas")
+    return _threadpools().limit(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -184,8 +178,6 @@ class HorizonCost:
         self.D = D
         self.e1 = np.zeros(c.Nu)
         self.e1[0] = 1.0
-        # constant part of the residual Jacobian and of the Gauss-Newton matrix
-        self.DtD = D.T @ D
 
     def expand(self, v):
         """The held input sequence ``u(k), ..., u(k+N2-1)`` from the free moves `v`."""
