@@ -107,11 +107,15 @@ def test_a_row_is_the_closed_loop_of_the_true_plant_under_nominal_control(
     assert row["n_failed"] == m.n_failed and row["n_samples"] == sc.n_samples
     assert row["h_max"] == pytest.approx(ref.h.max(), rel=1e-12)
     assert row["peak_cb"] == pytest.approx(true.peak().Cb, rel=1e-12)
-    reachable = [abs(s.offset) for s in m.segments
-                 if true.inputs_for_concentration(s.setpoint)]
-    assert row["n_unreachable"] == len(m.segments) - len(reachable)
-    if reachable:
-        assert row["max_abs_offset_reachable"] == pytest.approx(max(reachable), rel=1e-12)
+    # reachability from the TRUE plant's steady-state map, as every closed loop judges it
+    reachable = [s for s in m.segments if true.inputs_for_concentration(s.setpoint)]
+    assert row["n_unreachable"] == m.n_unreachable == len(m.segments) - len(reachable)
+    assert row["n_unsettled_reachable"] == m.n_unsettled_reachable
+    assert row["max_settling_time_reachable"] == pytest.approx(
+        m.max_settling_time_reachable, rel=1e-12, nan_ok=True)
+    scored = [abs(s.offset) for s in reachable if s.scored]
+    if scored:
+        assert row["max_abs_offset_reachable"] == pytest.approx(max(scored), rel=1e-12)
 
 
 def test_mismatch_moves_the_peak_and_makes_setpoints_unreachable(tmp_path):

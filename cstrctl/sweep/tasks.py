@@ -46,25 +46,30 @@ __all__ = ["METRIC_DTYPES", "TIMING_COLUMNS", "failed_row", "fit_or_error", "fit
            "run_case"]
 
 #: Metric columns of every row and their pandas dtypes: the fields of
-#: :class:`~cstrctl.metrics.ClosedLoopMetrics`, what the sweep computes from the record
-#: (``n_samples``, ``h_max``, the true plant's ``peak_cb``, ``n_unreachable`` segments
-#: whose setpoint the true plant cannot hold, ``max_abs_offset_reachable`` over the
-#: others, ``ms_per_step``), the task's ``wall_s``, ``n_warnings``, ``status``
-#: (``ok``, ``error``: the case raised, ``lost``: the engine gave up) and ``error``.
+#: :class:`~cstrctl.metrics.ClosedLoopMetrics` (reachability judged on the TRUE plant's
+#: steady-state map, as every closed loop of the package does), what the sweep takes from
+#: the record (``n_samples``, ``h_max``, the true plant's ``peak_cb``, ``ms_per_step``),
+#: the task's ``wall_s``, ``n_warnings``, ``status`` (``ok``, ``error``: the case raised,
+#: ``lost``: the engine gave up) and ``error``.
 METRIC_DTYPES = {
     "iae": "float64", "ise": "float64", "itae": "float64", "max_overshoot": "float64",
     "max_settling_time": "float64", "n_unsettled": "Int64", "max_abs_offset": "float64",
     "tv_u": "float64", "time_on_bound": "float64", "n_failed": "Int64", "u_min": "float64",
     "u_max": "float64", "solve_ms_median": "float64", "solve_ms_p95": "float64",
-    "n_samples": "Int64", "h_max": "float64", "peak_cb": "float64", "n_unreachable": "Int64",
-    "max_abs_offset_reachable": "float64", "ms_per_step": "float64", "wall_s": "float64",
-    "n_warnings": "Int64", "status": "string", "error": "string",
+    "max_settling_time_reachable": "float64", "n_unsettled_reachable": "Int64",
+    "n_unreachable": "Int64", "max_abs_offset_reachable": "float64",
+    "n_saturated_reachable": "Int64", "n_bad_samples": "Int64", "longest_bad_burst": "Int64",
+    "n_samples": "Int64", "h_max": "float64", "peak_cb": "float64", "ms_per_step": "float64",
+    "wall_s": "float64", "n_warnings": "Int64", "status": "string", "error": "string",
 }
 #: Columns that measure time, not behaviour: the only ones that differ between engines.
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p95", "ms_per_step", "wall_s")
-_METRIC_FIELDS = ("iae", "ise", "itae", "max_overshoot", "max_settling_time", "n_unsettled",
-                  "max_abs_offset", "tv_u", "time_on_bound", "n_failed", "u_min", "u_max",
-                  "solve_ms_median", "solve_ms_p95")
+_METRIC_FIELDS = (
+    "iae", "ise", "itae", "max_overshoot", "max_settling_time", "n_unsettled",
+    "max_abs_offset", "tv_u", "time_on_bound", "n_failed", "u_min", "u_max",
+    "solve_ms_median", "solve_ms_p95", "max_settling_time_reachable",
+    "n_unsettled_reachable", "n_unreachable", "max_abs_offset_reachable",
+    "n_saturated_reachable", "n_bad_samples", "longest_bad_burst")
 
 
 @functools.cache
@@ -181,24 +186,6 @@ def _case_scenario(sc, true, factors, nominal_plant_changed):
     return sc.with_changes(**changes) if changes else sc
 
 
-def _reachability(result, sc, true_plant):
-    """Unreachable segments and the largest end offset over the reachable ones."""
-    changes = sc.plant_changes(true_plant)
-    starts = sorted(changes)
-    n_unreachable, offsets = 0, []
-    for seg in result.metrics().segments:
-        last = seg.stop - 1
-        current = true_plant
-        for k in starts:
-            if k <= last:
-                current = changes[k]
-        if seg.setpoint > 0 and current.inputs_for_concentration(seg.setpoint):
-            offsets.append(abs(seg.offset))
-        else:
-            n_unreachable += 1
-    return n_unreachable, (max(offsets) if offsets else math.nan)
-
-
 def _empty_metrics():
     return {name: (None if dtype in ("Int64", "string") else math.nan)
             for name, dtype in METRIC_DTYPES.items()}
@@ -258,11 +245,8 @@ def _closed_loop(case, base_json, changes, model):
         result = run_closed_loop(true, controller, sc)
     metrics = result.metrics()
     out = {name: getattr(metrics, name) for name in _METRIC_FIELDS}
-    n_unreachable, offset = _reachability(result, sc, true)
     out.update(n_samples=result.n_samples, h_max=float(np.max(result.h)),
-               peak_cb=_peak(true_params), n_unreachable=n_unreachable,
-               max_abs_offset_reachable=offset,
-               ms_per_step=1e3 * float(np.mean(result.solve_time)))
+               peak_cb=_peak(true_params), ms_per_step=1e3 * float(np.mean(result.solve_time)))
     return out
 
 
