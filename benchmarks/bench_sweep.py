@@ -1,18 +1,25 @@
 """Throughput of ``cstrctl sweep``: cases per second on 1 and 2 loky workers and a 2-worker
 Dask LocalCluster, the parallel efficiency, and the per-task overhead of each engine.
 
-The sweep: the PI controller and the open loop (the cheapest closed loops, so the engines'
-overhead shows) on ``steps`` (600 samples), 2 controllers x 5 noise levels x 20 seeds =
-200 cases; each engine is warmed up first (worker processes started, cstrctl imported),
-and only the case phase is timed. The overhead per task is
-``(wall time x workers - sum of the tasks' own time) / cases``; a second, tiny sweep of
-2-sample loops measures it where the closed loop costs almost nothing. The load of the
-machine (``os.getloadavg``) is printed: on a shared machine the efficiency is low.
+Three workloads, each timed on every engine after a warm-up (worker processes started,
+cstrctl imported; only the case phase is timed):
+
+- the robustness preset's mix (``sweeps/robustness.toml``): every controller of
+  ``cstrctl run`` on ``steps`` (600 samples) over 4 simulated plants x 2 noise levels x
+  ``--seeds`` seeds (5: 200 cases); the NNMPC's model is fitted once, before the timing,
+  and every engine reads it from the sweep's model cache;
+- the cheapest 600-sample loops (the PI controller and the open loop x 5 noise levels x
+  ``--seeds`` x 4 seeds), where the engines' overhead shows;
+- the same with 2-sample loops: the overhead alone.
+
+The overhead per task is ``(wall time x workers - sum of the tasks' own time) / cases``.
+The load of the machine (``os.getloadavg``) is printed: on a shared machine the
+efficiency is low.
 
 Run from the repository root::
 
-    python benchmarks/bench_sweep.py                 # 200 cases
-    python benchmarks/bench_sweep.py --seeds 50      # 500 cases
+    python benchmarks/bench_sweep.py                 # 200 cases per workload
+    python benchmarks/bench_sweep.py --seeds 10      # 400
 """
 
 from __future__ import annotations
@@ -26,8 +33,22 @@ import tempfile
 from cstrctl import __version__
 from cstrctl.sweep import DaskEngine, LokyEngine, SweepSpec, design, run
 
+CONTROLLERS = ["nnmpc", "lmpc", "pi", "nmpc", "open-loop"]
+MISMATCH = [{}, {"k1": 1.1}, {"Cb1": 0.9}, {"w2": 1.1}]
 
-def spec(n_seeds, duration):
+
+def preset_mix(n_seeds, controllers=CONTROLLERS):
+    """The robustness preset's cases: 5 controllers x 4 plants x 2 noise levels x seeds."""
+    return SweepSpec.from_dict({
+        "sweep": {"name": "throughput: the robustness mix"},
+        "base": {"scenarios": {"names": ["steps"]}},
+        "grid": {"controller": list(controllers), "scenario": ["steps"],
+                 "seed": list(range(n_seeds)), "noise_std": [0.01, 0.02],
+                 "mismatch": MISMATCH}})
+
+
+def cheap(n_seeds, duration):
+    """PI and open loop x 5 noise levels x seeds, each loop `duration` s long."""
     return SweepSpec.from_dict({
         "sweep": {"name": "throughput"},
         "base": {"scenarios": {"duration": duration}},
@@ -36,8 +57,10 @@ def spec(n_seeds, duration):
                  "noise_std": [0.0, 0.005, 0.01, 0.02, 0.05]}})
 
 
-def measure(engine, sweep, warm, folder):
+def measure(engine, sweep, warm, folder, models):
     """Cases/s of the timed sweep and the engine's overhead per task (s)."""
+    for sub in ("warm", "timed"):  # the model cache: no fit inside the timing
+        shutil.copytree(models, os.path.join(folder, sub, "models"))
     with engine:
         run(warm, os.path.join(folder, "warm"), engine=engine, report=False,
             progress=False)
@@ -53,7 +76,8 @@ def measure(engine, sweep, warm, folder):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=20, help="seeds (10 cases each)")
+    parser.add_argument("--seeds", type=int, default=5,
+                        help="seeds (40 cases each per workload)")
     args = parser.parse_args(argv)
     load = os.getloadavg()
     print(f"cstrctl {__version__}, Python {platform.python_version()}, {os.cpu_count()} "
@@ -61,21 +85,32 @@ def main(argv=None):
     engines = {"loky, 1 worker": lambda: LokyEngine(1),
                "loky, 2 workers": lambda: LokyEngine(2),
                "Dask LocalCluster, 2 workers": lambda: DaskEngine(n_workers=2)}
-    for label, duration in (("600-sample closed loops", 120.0),
-                            ("2-sample closed loops (overhead)", 0.4)):
-        sweep, warm = spec(args.seeds, duration), spec(2, duration)
-        print(f"\n{label}: {design(sweep).n_cases} cases")
+    cache = tempfile.mkdtemp(prefix="cstrctl-bench-sweep-models-")
+    print("fitting the NNMPC's model once (the sweep's model cache) ...", flush=True)
+    fit = run(preset_mix(1, ["nnmpc"]), cache, engine=LokyEngine(1), report=False, progress=False,
+              limit=1)
+    models = os.path.join(cache, "models")
+    print(f"fitted in {fit.timings['models']:.1f} s")
+    workloads = (("the robustness mix (5 controllers, 600-sample loops)",
+                  preset_mix(args.seeds), preset_mix(1)),
+                 ("PI and open loop, 600-sample loops", cheap(4 * args.seeds, 120.0),
+                  cheap(2, 120.0)),
+                 ("2-sample closed loops (overhead)", cheap(4 * args.seeds, 0.4),
+                  cheap(2, 0.4)))
+    for label, sweep, warm in workloads:
+        print(f"\n{label}: {design(sweep).n_cases} cases", flush=True)
         print(f"{'engine':<30} {'cases':>6} {'s':>7} {'cases/s':>8} {'eff.':>5} "
               f"{'task ms':>8} {'overhead ms/task':>17}")
         rates = {}
         for name, make in engines.items():
             folder = tempfile.mkdtemp(prefix="cstrctl-bench-sweep-")
             engine = make()
-            n, seconds, rate, task, overhead = measure(engine, sweep, warm, folder)
+            n, seconds, rate, task, overhead = measure(engine, sweep, warm, folder, models)
             rates[name] = rate
             eff = rate / (rates["loky, 1 worker"] * engine.n_workers)
             print(f"{name:<30} {n:>6} {seconds:>7.2f} {rate:>8.2f} {eff:>5.2f} "
-                  f"{1e3 * task:>8.2f} {1e3 * overhead:>17.2f}")
+                  f"{1e3 * task:>8.2f} {1e3 * overhead:>17.2f}", flush=True)
+    shutil.rmtree(cache, ignore_errors=True)
     load = os.getloadavg()
     print(f"\nload average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; efficiency = "
           f"cases/s / (workers x cases/s of 1 loky worker)")
