@@ -21,6 +21,7 @@ from cstrctl.validation import (
     correlation_min_samples,
     correlation_tests,
     fit_statistics,
+    min_residuals,
     validate_model,
 )
 from cstrctl.validation.verdict import LOW_LAG, MIN_EFFECT, MIN_POWER, VERDICT_PARTS
@@ -879,3 +880,13 @@ def test_cli_validate(tmp_path, capsys):
                  str(tmp_path / "test.npz")])
     assert code == 2
     assert "cstrctl validate: error" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("max_lag", [1, 5, 25, 40])
+def test_min_residuals_is_the_shortest_record_the_tests_accept(max_lag):
+    n = min_residuals(max_lag)
+    rng = np.random.default_rng(max_lag)
+    e, u = rng.standard_normal(n), rng.uniform(0, 4, n)
+    assert len(correlation_tests(e, u, max_lag=max_lag)) == 5  # the tests without y
+    with pytest.raises(ValueError, match=f"= {n} samples"):
+        correlation_tests(e[:-1], u[:-1], max_lag=max_lag)

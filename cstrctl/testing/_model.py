@@ -11,7 +11,12 @@ import math
 from collections.abc import Iterable
 
 from cstrctl.testing._checks import check_bound, check_level, check_positive_int
-from cstrctl.validation import CORRELATION_TESTS, PREDICTION_KINDS, validate_model
+from cstrctl.validation import (
+    CORRELATION_TESTS,
+    PREDICTION_KINDS,
+    min_residuals,
+    validate_model,
+)
 
 __all__ = ["assert_prediction_error", "assert_residuals_white"]
 
@@ -37,10 +42,6 @@ _GENERIC_MEANING = "the residuals are not independent of the signals of this tes
 
 #: Lags listed in a message before it is cut with "...".
 _MAX_LAGS_SHOWN = 12
-
-#: The fewest one-step residuals :func:`cstrctl.validation.correlation_tests` accepts is
-#: ``_MIN_SAMPLES_PER_LAG * (max_lag + 1)`` (it raises ValueError below that).
-_MIN_SAMPLES_PER_LAG = 4
 
 _CONTRACT = ("max_lag_", "predict_one_step", "predict_k_step", "simulate")
 
@@ -203,13 +204,13 @@ def assert_residuals_white(model, data, *, tests=None, alpha=0.05, max_lag=25,
     max_lag = check_positive_int("max_lag", max_lag)
     _check_model_and_data(model, data)
     n, factor = _n_residuals(model, data)
-    need = _MIN_SAMPLES_PER_LAG * (max_lag + 1)
+    need = min_residuals(max_lag)
     if n < need:
         resampled = (f", resampled by {factor} to the model's dt_ = {model.dt_:g} s"
                      if factor > 1 else "")
         raise AssertionError(
             f"insufficient data: the correlation tests need at least "
-            f"{_MIN_SAMPLES_PER_LAG} (max_lag + 1) = {need} one-step residuals for "
+            f"4 (max_lag + 1) = {need} one-step residuals for "
             f"max_lag = {max_lag}, and the record gives {n} ({len(data.y)} samples of "
             f"{data.dt:g} s{resampled}, less max_lag_ = {model.max_lag_} initial samples "
             f"per segment). With so few samples the tests cannot tell white residuals "

@@ -34,6 +34,7 @@ from cstrctl.validation.billings import (
     correlation,
     correlation_min_samples,
     correlation_tests,
+    min_residuals,
 )
 from cstrctl.validation.model import (
     PREDICTION_KINDS,
@@ -61,5 +62,6 @@ __all__ = [
     "correlation_min_samples",
     "correlation_tests",
     "fit_statistics",
+    "min_residuals",
     "validate_model",
 ]

@@ -37,6 +37,7 @@ __all__ = [
     "correlation",
     "correlation_min_samples",
     "correlation_tests",
+    "min_residuals",
 ]
 
 #: Names of the correlation tests, in report order: the five of Billings and Voon (1986),
@@ -53,8 +54,22 @@ def _check_level(name, value):
     return value
 
 
-def _min_samples(max_lag):
-    """Fewest samples :func:`correlation_tests` accepts for lags up to `max_lag`."""
+def min_residuals(max_lag):
+    """Fewest samples :func:`correlation_tests` accepts for lags up to `max_lag`.
+
+    Below this the tests cannot run at all; :func:`correlation_min_samples` is the (larger)
+    length at which they have power.
+
+    Parameters
+    ----------
+    max_lag : int
+        Largest lag of the tests.
+
+    Returns
+    -------
+    int
+        ``4 (max_lag + 1)``.
+    """
     return 4 * (max_lag + 1)
 
 
@@ -363,11 +378,11 @@ def correlation_tests(residuals, u, *, y=None, max_lag=25, confidence=0.95, alph
     confidence = _check_level("confidence", confidence)
     alpha = _check_level("alpha", alpha)
     n = e.size
-    if n < _min_samples(max_lag):
+    if n < min_residuals(max_lag):
         longest = f"; max_lag may be at most {n // 4 - 1} for these {n} samples" \
-            if n >= _min_samples(1) else ""
+            if n >= min_residuals(1) else ""
         raise ValueError(f"`residuals` must have at least 4 (max_lag + 1) = "
-                         f"{_min_samples(max_lag)} samples for max_lag = {max_lag}; got {n}"
+                         f"{min_residuals(max_lag)} samples for max_lag = {max_lag}; got {n}"
                          f"{longest}.")
 
     z = float(stats.norm.ppf(0.5 * (1.0 + confidence)))

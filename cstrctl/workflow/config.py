@@ -28,6 +28,7 @@ from cstrctl.data import IdentificationConfig
 from cstrctl.narx import BEST_DATA, CONTROL_DATA
 from cstrctl.plant import CSTR, CSTRParams
 from cstrctl.simulation import Scenario
+from cstrctl.validation import min_residuals
 from cstrctl.workflow._toml import (
     ConfigError,
     Section,
@@ -249,7 +250,7 @@ class RunConfig:
     def _check_record_lengths(self):
         """Every record must be long enough for the validation of the model it tests."""
         v = self.validation
-        need_corr = 4 * (v.max_lag + 1)  # cstrctl.validation's minimum for the tests
+        need_corr = min_residuals(v.max_lag)
         records = {"paper": ("data", "test_data"), "best": ("best_data", "test_data"),
                    "control": ("control_data", "test_data")}
         for name, keys in records.items():
