@@ -340,13 +340,13 @@ def test_partial_run_writes_pdf_summary_and_pngs(tmp_path, monkeypatch):
     summary = workflow.run(RunConfig().quick(), tmp_path, progress=False)
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == ["data.png", "report.pdf", "steady-state-map.png", "summary.json"]
-    assert summary["report"]["pages"] == ["title", "configuration", "steady-state-map",
-                                          "data"]
+    assert summary["report"]["pages"] == ["findings", "title", "configuration",
+                                          "steady-state-map", "data"]
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["config"] == RunConfig().quick().to_dict()
     assert on_disk["metadata"]["versions"]["numpy"]
     if shutil.which("pdfinfo"):
-        assert _pdf_pages(tmp_path / "report.pdf") == 4
+        assert _pdf_pages(tmp_path / "report.pdf") == 5
 
 
 def test_report_table_formatting():
@@ -375,13 +375,13 @@ def _pdf_pages(path):
 
 
 def expected_pages(config):
-    """Title, configuration, steady-state map, data (figure 2), hidden-size sweep; per
-    structure (paper, best, control) one-step (figures 4-5), k-step, free-run and
-    correlation pages; identification and Billings tables and the page on which model
+    """Findings, title, configuration, steady-state map, data (figure 2), hidden-size
+    sweep; per structure (paper, best, control) one-step (figures 4-5), k-step, free-run
+    and correlation pages; identification and Billings tables and the page on which model
     controls; per scenario figures 7-8 and every controller; the closed-loop metrics
-    table."""
-    return 5 + 3 * 4 + 3 + 2 * (len(config.scenarios.names) + len(config.scenarios.mismatch)) \
-        + 1
+    tables of the nominal and (when there are any) of the mismatch scenarios."""
+    return 6 + 3 * 4 + 3 + 2 * (len(config.scenarios.names) + len(config.scenarios.mismatch)) \
+        + 1 + bool(config.scenarios.mismatch)
 
 
 # the `quick_run` fixture (one `cstrctl run --quick` per session) is in conftest.py
@@ -422,10 +422,10 @@ def test_quick_run_pdf_and_figures(quick_run):
     out, _ = quick_run
     summary = json.loads((out / "summary.json").read_text())
     n_pages = expected_pages(RunConfig().quick())
-    # title, configuration, map, data, sweep, 4 pages for each of 3 models, 2 tables and
-    # a text page, 2 pages for each of 5 scenarios and 2 mismatch scenarios, the metrics
-    # table
-    assert n_pages == 35
+    # findings, title, configuration, map, data, sweep, 4 pages for each of 3 models, 2
+    # tables and a text page, 2 pages for each of 5 scenarios and 2 mismatch scenarios,
+    # the metrics tables of the nominal and the mismatch scenarios
+    assert n_pages == 37
     assert summary["report"]["n_pages"] == n_pages == len(summary["report"]["pages"])
     if shutil.which("pdfinfo"):
         assert _pdf_pages(out / "report.pdf") == n_pages

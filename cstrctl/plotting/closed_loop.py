@@ -52,6 +52,6 @@ def plot_closed_loop(result, axes=None, *, label=None, reference=True):
         ax_u.axhline(bound, color="0.6", ls=":", lw=1)
     ax_u.set_ylabel("w1 (l/s)")
     ax_h.plot(result.t, result.h, label=label)
-    ax_h.set_ylabel("level h (model units)")
+    ax_h.set_ylabel("level h (dm)")
     ax_h.set_xlabel("t (s)")
     return fig

@@ -10,6 +10,9 @@ import numpy as np
 
 __all__ = ["steady_state_map_plot"]
 
+#: The gain panel's vertical range is that of the gain for w1 from here (l/s) up.
+_GAIN_FROM = 0.5
+
 _BRANCHES = (("upper branch", "-"), ("middle branch (unstable)", "--"), ("lower branch", ":"))
 
 
@@ -27,7 +30,8 @@ def steady_state_map_plot(ss_map):
     -------
     matplotlib.figure.Figure
         Two panels: ``Cb`` with an inset zoomed on the upper branch near the peak, and the
-        gain on a symmetric-log axis.
+        signed gain on a linear axis whose range is the gain's for ``w1 >= 0.5`` (the
+        larger gains at smaller inputs, up to about 112 mol s/l^2, are annotated).
     """
     import matplotlib.pyplot as plt  # matplotlib only when drawing
 
@@ -51,10 +55,23 @@ def steady_state_map_plot(ss_map):
     zoom.set_ylim(m.Cb[-1, 0] - 0.3, m.peak.Cb + 0.2)
     zoom.set_title("upper branch near the peak", fontsize=7)
     zoom.tick_params(labelsize=7)
-    axg.plot(m.w1, m.gain, color="C1")
+    axg.plot(m.w1, m.gain, color="C1", label="signed gain of the upper branch")
     axg.axhline(0.0, color="0.4", lw=0.8)
-    axg.axvline(m.peak.w1, color="C3", lw=0.8, ls=":", label="gain sign change")
-    axg.set_yscale("symlog", linthresh=1.0)
+    axg.axvline(m.peak.w1, color="C3", lw=0.8, ls=":", label="gain sign change (peak)")
+    # a linear axis (no log-axis artefacts), zoomed on the operating range: the gain
+    # grows without bound as w1 -> 0, where the level empties
+    shown = np.isfinite(m.gain) & (m.w1 >= _GAIN_FROM)
+    if np.any(shown):
+        low, high = float(np.min(m.gain[shown])), float(np.max(m.gain[shown]))
+        pad = 0.08 * (high - low or 1.0)
+        axg.set_ylim(min(low, 0.0) - pad, high + pad)
+        off = np.isfinite(m.gain) & (m.gain > high + pad)
+        if np.any(off):
+            k = int(np.argmax(np.where(off, m.gain, -np.inf)))
+            axg.annotate(f"{m.gain[k]:.0f} at $w_1$ = {m.w1[k]:.2f} (off the axis)",
+                         xy=(_GAIN_FROM, high + pad), xytext=(_GAIN_FROM + 0.3, high),
+                         fontsize=7, arrowprops={"arrowstyle": "->", "color": "0.4"})
+    axg.grid(True, alpha=0.3)
     axg.set_ylabel("gain $dC_b/dw_1$ (mol s/l$^2$)")
     axg.set_xlabel("feed flow $w_1$ (l/s)")
     axg.legend(loc="upper right", fontsize=8)

@@ -5,16 +5,22 @@ matplotlib figure becomes a page, tables are lists of rows. Pages are assembled 
 by :class:`Report` and written with matplotlib's ``PdfPages``; each figure can also be
 saved as a PNG file.
 
-- ``_pages.py``: :class:`Report`, text and table pages, PNG files;
+- ``_pages.py``: :class:`Report`, text and table pages (wrapped text, per-column number
+  formats, every page A4 landscape), PNG files;
+- ``_findings.py``: the findings of a run in sentences, from its summary alone (the
+  report's first page);
 - ``_identification.py``: the identification pages, tables and the page on which model
   controls and what the correlation-test verdicts mean;
-- here: the run report (:func:`run_report`): title, configuration, closed-loop pages.
+- here: the run report (:func:`run_report`): findings, title, configuration, the sweep and
+  closed-loop pages and the closed-loop metrics tables.
 """
 
 from __future__ import annotations
 
 import functools
+import textwrap
 
+from cstrctl.reports._findings import CONTROLLER_NAMES, findings, findings_lines
 from cstrctl.reports._identification import (
     correlation_n_samples,
     correlation_verdict,
@@ -23,16 +29,29 @@ from cstrctl.reports._identification import (
     structure_cell,
     structure_text,
 )
-from cstrctl.reports._pages import PAGE_SIZE, Report, table_figure, text_figure, write_png
+from cstrctl.reports._pages import (
+    PAGE_SIZE,
+    Report,
+    column_formats,
+    layout_text,
+    table_figure,
+    text_figure,
+    write_png,
+)
 
 __all__ = [
     "COLOURS",
+    "CONTROLLER_NAMES",
     "PAGE_SIZE",
     "Report",
     "closed_loop_figure",
+    "column_formats",
     "controller_labels",
     "correlation_n_samples",
     "correlation_verdict",
+    "findings",
+    "findings_lines",
+    "layout_text",
     "nnmpc_model_line",
     "run_report",
     "structure_cell",
@@ -153,7 +172,7 @@ def closed_loop_figure(scenario, runs, names, title, labels, measured=False):
     axes[0].set_title("")
     axes[0].set_ylabel("output $C_b$ (mol/l)")
     axes[1].set_ylabel("input $w_1$ (l/s)")
-    axes[2].set_ylabel("level $h$")
+    axes[2].set_ylabel("level $h$ (dm)")
     axes[2].set_xlabel("time (s)")
     for ax in axes[:2]:
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
@@ -200,28 +219,99 @@ def nnmpc_model_line(config, models):
     return f"NNMPC prediction model: {structure_text(name, models[name])}"
 
 
-def _metrics_table(result):
-    header = ["scenario", "controller", "IAE", "ISE", "TV(u)", "max over-\nshoot (%)",
-              "max settling\ntime (s)", "max\n|offset|", "u min\n(l/s)", "u max\n(l/s)",
-              "failed\nsteps", "solve (ms)\nmedian", "solve (ms)\n95th pct"]
+def _settling_cells(m):
+    """The worst settling time at reachable setpoints and the unsettled segments' count.
+
+    An unsettled segment makes the time ``never`` (never a small number that flatters)."""
+    n_reachable = len(m.segments) - m.n_unreachable
+    return m.max_settling_time_reachable, f"{m.n_unsettled_reachable} of {n_reachable}"
+
+
+METRICS_HEADER = ["scenario", "controller", "IAE", "ISE", "TV(u)\n(l/s)",
+                  "max over-\nshoot (%)", "max settling\ntime (s)*", "unsettled\nsegments*",
+                  "max |offset|\n(mol/l)*", "unreach-\nable", "u range\n(l/s)",
+                  "failed\nsteps", "solve (ms)\nmedian", "solve (ms)\n95th pct"]
+
+
+def _metrics_rows(runs_by_scenario):
     rows = []
-    for scenario, runs in result.closed_loop.items():
+    for scenario, runs in runs_by_scenario.items():
         for name, res in runs.items():
             m = res.metrics()
-            rows.append([scenario, name, m.iae, m.ise, m.tv_u, m.max_overshoot,
-                         m.max_settling_time, m.max_abs_offset, m.u_min, m.u_max,
-                         m.n_failed, m.solve_ms_median, m.solve_ms_p95])
-    return header, rows
+            settling, unsettled = _settling_cells(m)
+            rows.append([scenario, name, m.iae, m.ise, m.tv_u, m.max_overshoot, settling,
+                         unsettled, m.max_abs_offset_reachable,
+                         f"{m.n_unreachable} of {len(m.segments)}",
+                         f"{m.u_min:.2f}-{m.u_max:.2f}", m.n_failed, m.solve_ms_median,
+                         m.solve_ms_p95])
+    return rows
 
 
-def _sweep_figure(sweep):
+def _metrics_pages(report, result, model_line):
+    """The closed-loop metrics: one table of the nominal scenarios, one of the mismatch
+    scenarios (a plant unlike the design's; ``Scenario.mismatch``)."""
+    def mismatched(runs):
+        info = next(iter(runs.values())).metadata.get("scenario", {})
+        return bool(info.get("plant_mismatch"))
+
+    groups = (("closed-loop-metrics", "Closed-loop metrics, nominal plant", False),
+              ("closed-loop-metrics-mismatch",
+               "Closed-loop metrics, plant mismatch (the simulated plant differs from the "
+               "design's)", True))
+    notes = ("IAE and ISE over the whole run (Ts sum of |r - Cb| and (r - Cb)^2, mol/l s and "
+             "mol^2/l^2 s), TV(u) = sum |u(k) - u(k-1)| from u(-1); overshoot is the worst "
+             "over the setpoint segments. * At the setpoints the simulated plant can hold "
+             "(reachable): the worst settling time ('never' when a segment does not settle "
+             "by its end), the segments that do not settle of those reachable, and the worst "
+             "|r - Cb| at a segment's end; 'unreachable' counts the setpoints the plant "
+             "cannot hold (flagged, not scored). Solve times per controller step."
+             + (f" {model_line}." if model_line else ""))
+    widths = [1.9, 1.0, 0.8, 0.8, 0.7, 0.8, 0.95, 0.85, 0.95, 0.7, 0.9, 0.6, 0.85, 0.85]
+    for name, title, mismatch in groups:
+        chosen = {s: runs for s, runs in result.closed_loop.items()
+                  if runs and mismatched(runs) == mismatch}
+        if chosen:
+            report.add(name, functools.partial(
+                table_figure, title, METRICS_HEADER, _metrics_rows(chosen), notes=notes,
+                col_widths=widths), png=False)
+
+
+def _chosen_sizes(result):
+    """Which hidden size each model uses, and why (docs/design.md section 2.2)."""
+    why = {"paper": "the paper's Table 2 and MATLAB's default",
+           "best": "the best recipe's, at its own sample time and inputs",
+           "control": "the NNMPC's model, trained on its own records and loss"}
+    out = []
+    for name, model in result.models.items():
+        n_in = model.n_network_inputs
+        out.append(f"{name}: {model.hidden_layer_size} ({n_in}-{model.hidden_layer_size}-1; "
+                   f"{why.get(name, 'set in [models.' + name + ']')})")
+    return out
+
+
+def _sweep_figure(sweep, result=None):
     import matplotlib.pyplot as plt  # matplotlib only when drawing
 
-    fig, ax = plt.subplots(figsize=(9, 5.5), layout="constrained")
+    fig, ax = plt.subplots(figsize=PAGE_SIZE, layout="constrained")
     sweep.plot(ax=ax)
     best = sweep.best
-    ax.set_title(f"Hidden-size sweep on the paper's data (validation block); best by "
-                 f"{sweep.criterion}: {best['hidden_layer_size']} hidden units")
+    size = best["hidden_layer_size"]
+    rows = [r for r in sweep.rows if r["n_output_lags"] == best["n_output_lags"]
+            and r["n_input_lags"] == best["n_input_lags"]]
+    paper = result.models.get("paper") if result is not None else None
+    lines = [f"Lowest validation {sweep.criterion.replace('_', ' ')} NRMSE: {size} hidden "
+             f"units ({best[sweep.criterion]:.4g}) of " + ", ".join(
+                 str(r["hidden_layer_size"]) for r in rows) + " tried."]
+    if paper is not None:
+        at_paper = [r for r in rows if r["hidden_layer_size"] == paper.hidden_layer_size]
+        if at_paper and paper.hidden_layer_size != size:
+            gap = 100 * (at_paper[0][sweep.criterion] / best[sweep.criterion] - 1)
+            lines.append(f"At the paper's {paper.hidden_layer_size} units it is "
+                         f"{at_paper[0][sweep.criterion]:.4g}, {gap:.3g} % higher. ")
+    lines.append("The sweep checks the paper's choice; it does not pick the sizes. Used: "
+                 + "; ".join(_chosen_sizes(result) if result is not None else []) + ".")
+    ax.set_title("Hidden-size sweep of the paper's structure (validation block)\n"
+                 + textwrap.fill(" ".join(lines), 150), fontsize=10)
     return fig
 
 
@@ -232,7 +322,17 @@ def _data_figure(data):
     return fig
 
 
-def run_report(result):
+def _findings_page_lines(summary):
+    lines = []
+    for heading, paragraphs in findings(summary):
+        lines.append((heading, True))
+        lines += [f"- {text}" for text in paragraphs]
+        lines.append("")
+    return lines[:-1] or ["This run has no identification or closed-loop results to draw "
+                          "findings from."]
+
+
+def run_report(result, summary=None):
     """Assemble the pages of a run's report from its result objects.
 
     Figures are made only when the report is written (:meth:`Report.write`).
@@ -240,12 +340,19 @@ def run_report(result):
     Parameters
     ----------
     result : cstrctl.workflow.RunResult
+    summary : dict, optional
+        The run's summary (:func:`cstrctl.workflow.summary_dict`); when given, the first
+        page states the findings drawn from its numbers (:func:`findings`).
 
     Returns
     -------
     Report
     """
     report = Report("cstrctl run report")
+    if summary is not None:
+        report.add("findings", functools.partial(
+            text_figure, "Findings of this run", _findings_page_lines(summary),
+            fontsize=9), png=False)
     report.add("title", functools.partial(text_figure, "cstrctl run report",
                                           _title_lines(result), fontsize=11), png=False)
     report.add("configuration", functools.partial(text_figure, "Configuration",
@@ -255,7 +362,8 @@ def run_report(result):
     if result.data is not None:
         report.add("data", functools.partial(_data_figure, result.data))
     if result.sweep is not None:
-        report.add("hidden-size-sweep", functools.partial(_sweep_figure, result.sweep))
+        report.add("hidden-size-sweep", functools.partial(_sweep_figure, result.sweep,
+                                                          result))
     if result.identification:
         identification_pages(report, result)
         identification_tables(report, result)
@@ -263,13 +371,5 @@ def run_report(result):
     model_line = nnmpc_model_line(result.config, result.models)
     for scenario, runs in result.closed_loop.items():
         _closed_loop_pages(report, scenario, runs, labels, model_line)
-    if result.closed_loop:
-        header, rows = _metrics_table(result)
-        report.add("closed-loop-metrics", functools.partial(
-            table_figure, "Closed-loop metrics", header, rows,
-            notes="IAE and ISE over the whole run (Ts sum of |r - Cb| and (r - Cb)^2), "
-                  "TV(u) = sum |u(k) - u(k-1)| from u(-1); overshoot and settling are the "
-                  "worst over the setpoint segments; solve times per controller step."
-                  + (f" {model_line}." if model_line else "")),
-            png=False)
+    _metrics_pages(report, result, model_line)
     return report

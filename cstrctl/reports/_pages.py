@@ -6,18 +6,30 @@ in order and writes them with matplotlib's ``PdfPages``, each also as a PNG file
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import textwrap
+import warnings
 
-__all__ = ["PAGE_SIZE", "Report", "table_figure", "text_figure", "write_png"]
+__all__ = ["PAGE_SIZE", "Report", "column_formats", "layout_text", "table_figure",
+           "text_figure", "write_png"]
 
 #: Page size of text and table pages (inches, A4 landscape).
 PAGE_SIZE = (11.69, 8.27)
 
 
+#: Advance of one character of matplotlib's monospace font (DejaVu Sans Mono), in em.
+_CHAR_EM = 0.61
+#: Height of one text line, in units of the font size (matplotlib's linespacing 1.2 and
+#: a margin).
+_LINE_EM = 1.25
+#: Largest number of text columns on a page.
+_MAX_COLUMNS = 3
+
+
 def _fmt(value):
-    """Format one table cell: numbers to 4 significant digits."""
+    """Format one value alone: numbers to 4 significant digits."""
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, int):
@@ -25,22 +37,138 @@ def _fmt(value):
     if isinstance(value, float):
         if math.isnan(value):
             return "-"
+        if math.isinf(value):
+            return "never" if value > 0 else "-inf"
         if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):
             return f"{value:.3e}"
         return f"{value:.4g}"
     return str(value)
 
 
+def _is_number(value):
+    return isinstance(value, float) and math.isfinite(value)
+
+
+def column_formats(rows):
+    """One format per table column, so that the numbers of a column read alike.
+
+    A column's finite floats share one fixed number of decimals: enough for 4 significant
+    digits of its largest magnitude and 2 of its smallest, but at most 2 more than the
+    first and at most 6; a non-zero value that would show as 0 is shown as ``<0.001``
+    (at 3 decimals). A column whose largest magnitude is 1e5 or more is scientific.
+    Ints, booleans, strings, NaN (``-``) and inf (``never``: a time that never came) are
+    formatted alone (:func:`_fmt`).
+
+    Parameters
+    ----------
+    rows : list of list
+        The table's cells, row by row.
+
+    Returns
+    -------
+    list of callable
+        One ``cell -> str`` per column.
+    """
+    n_cols = max((len(row) for row in rows), default=0)
+    formats = []
+    for j in range(n_cols):
+        values = [abs(row[j]) for row in rows if j < len(row) and _is_number(row[j])]
+        nonzero = [v for v in values if v > 0]
+        if not nonzero:
+            formats.append(_fmt)
+            continue
+        largest, smallest = max(nonzero), min(nonzero)
+        if largest >= 1e5:
+            formats.append(lambda v: f"{v:.3e}" if _is_number(v) else _fmt(v))
+            continue
+        d_large = max(0, 3 - math.floor(math.log10(largest)))
+        d_small = 1 - math.floor(math.log10(smallest))
+        decimals = max(0, min(max(d_large, d_small), d_large + 2, 6))
+        formats.append(functools.partial(_fixed, decimals=decimals))
+    return formats
+
+
+def _fixed(value, decimals):
+    """`value` with `decimals` decimals; ``<0.001`` for a non-zero one that would read 0."""
+    if not _is_number(value):
+        return _fmt(value)
+    text = f"{value:.{decimals}f}"
+    if value != 0 and float(text) == 0:
+        bound = f"{0.1 ** decimals:.{decimals}f}"
+        return f">-{bound}" if value < 0 else f"<{bound}"
+    return text
+
+
+def _wrap(line, width):
+    """Wrap one text line to `width` characters, continuation lines indented 4 more (2
+    under a ``- `` bullet)."""
+    if len(line) <= width:
+        return [line]
+    stripped = line.lstrip()
+    indent = " " * (len(line) - len(stripped) + (2 if stripped.startswith("- ") else 4))
+    return textwrap.wrap(line, width, subsequent_indent=indent, break_on_hyphens=False,
+                         drop_whitespace=True) or [line]
+
+
+def layout_text(lines, *, fontsize, width=0.9, height=0.84, max_columns=_MAX_COLUMNS,
+                min_fontsize=5.0):
+    """Fit text lines on a page: wrap to the column width, shrink the font if needed.
+
+    The fewest columns (up to `max_columns`) at the largest font size (from `fontsize`
+    down to `min_fontsize` in steps of 0.5) that hold every wrapped line; no line runs
+    past its column. Text that does not fit even so ends with a line saying how many
+    lines are not shown.
+
+    Parameters
+    ----------
+    lines : list of str or (str, bool)
+        Text lines; a tuple marks a bold line (a heading).
+    fontsize : float
+        Largest font size (pt).
+    width, height : float, default=0.9, 0.84
+        The text area as fractions of :data:`PAGE_SIZE`.
+    max_columns : int, default=3
+    min_fontsize : float, default=5.0
+
+    Returns
+    -------
+    tuple
+        ``(fontsize, columns)``: ``columns`` a list of lists of ``(text, bold)``.
+    """
+    items = [line if isinstance(line, tuple) else (line, False) for line in lines]
+    size = float(fontsize)
+    while True:
+        for n_cols in range(1, max_columns + 1):
+            col_pt = (width / n_cols - 0.01) * PAGE_SIZE[0] * 72
+            chars = max(20, int(col_pt / (_CHAR_EM * size)))
+            per_col = int(height * PAGE_SIZE[1] * 72 / (_LINE_EM * size))
+            wrapped = [(part, bold) for text, bold in items for part in _wrap(text, chars)]
+            fits = len(wrapped) <= per_col * n_cols
+            if fits or (n_cols == max_columns and size <= min_fontsize):
+                if not fits:  # more than a page: say so, never drop lines silently
+                    n_shown = per_col * n_cols - 1
+                    wrapped = wrapped[:n_shown] + [
+                        (f"... {len(wrapped) - n_shown} more lines not shown", False)]
+                columns = [wrapped[i:i + per_col] for i in range(0, len(wrapped), per_col)]
+                return size, columns or [[]]
+        size -= 0.5
+
+
 def text_figure(title, lines, *, fontsize=9):
-    """A page of monospaced text (title page, configuration listing).
+    """A page of monospaced text (title page, configuration listing, findings).
+
+    Long lines wrap at their column's edge (continuations indented); long listings are
+    split over up to three columns and the font shrinks until every line fits
+    (:func:`layout_text`).
 
     Parameters
     ----------
     title : str
         Page title.
-    lines : list of str
-        Text lines; long listings are split over up to three columns.
+    lines : list of str or (str, bool)
+        Text lines; a ``(text, True)`` tuple is drawn bold (a heading).
     fontsize : float, default=9
+        Largest font size.
 
     Returns
     -------
@@ -50,12 +178,14 @@ def text_figure(title, lines, *, fontsize=9):
 
     fig = plt.figure(figsize=PAGE_SIZE)
     fig.text(0.05, 0.95, title, fontsize=16, weight="bold", va="top")
-    per_column = 44
-    columns = [lines[i:i + per_column] for i in range(0, max(len(lines), 1), per_column)]
-    width = 0.9 / max(len(columns), 1)
-    for i, column in enumerate(columns[:3]):
-        fig.text(0.05 + i * width, 0.89, "\n".join(column), family="monospace",
-                 fontsize=fontsize, va="top")
+    size, columns = layout_text(lines, fontsize=fontsize)
+    step = _LINE_EM * size / 72 / PAGE_SIZE[1]
+    for i, column in enumerate(columns):
+        x = 0.05 + i * 0.9 / len(columns)
+        for j, (text, bold) in enumerate(column):
+            if text:
+                fig.text(x, 0.89 - j * step, text, family="monospace", fontsize=size,
+                         va="top", weight="bold" if bold else "normal")
     return fig
 
 
@@ -68,7 +198,7 @@ def table_figure(title, header, rows, *, notes=None, col_widths=None):
     header : list of str
         Column names.
     rows : list of list
-        Cells; floats are shown with 4 significant digits.
+        Cells; the floats of a column share one format (:func:`column_formats`).
     notes : str, optional
         A paragraph below the table (definitions, units).
     col_widths : list of float, optional
@@ -84,7 +214,9 @@ def table_figure(title, header, rows, *, notes=None, col_widths=None):
     fig.text(0.05, 0.95, title, fontsize=15, weight="bold", va="top")
     ax = fig.add_axes((0.04, 0.12, 0.92, 0.76))
     ax.axis("off")
-    cells = [[_fmt(v) for v in row] for row in rows] or [["-"] * len(header)]
+    formats = column_formats(rows)
+    cells = [[fmt(v) for fmt, v in zip(formats, row, strict=False)] for row in rows] \
+        or [["-"] * len(header)]
     height = min(0.06, 0.95 / (len(cells) + 1))
     if col_widths is not None:
         total = float(sum(col_widths))
@@ -119,12 +251,28 @@ def write_png(fig, path, *, dpi=110):
     fig.savefig(os.fspath(path), dpi=dpi, format="png")
 
 
+def _to_page_size(fig):
+    """Give `fig` the report's page size, :data:`PAGE_SIZE`, laying it out again.
+
+    A figure made at another size (a plotting module's default for notebooks) is resized
+    and, unless a layout engine lays it out when drawn, tightened again.
+    """
+    if tuple(round(v, 2) for v in fig.get_size_inches()) == PAGE_SIZE:
+        return
+    fig.set_size_inches(*PAGE_SIZE)
+    if fig.get_layout_engine() is None:
+        with warnings.catch_warnings():  # an inset axes is left where it is: that is fine
+            warnings.simplefilter("ignore", UserWarning)
+            fig.tight_layout()
+
+
 class Report:
     """An ordered collection of named pages, written to one PDF and to PNG files.
 
     A page is a matplotlib figure or a function that makes one; functions are called
     only while writing, and every figure is closed as soon as its page is written, so a
-    long report never holds more than one figure.
+    long report never holds more than one figure. Every page is written at
+    :data:`PAGE_SIZE` (A4 landscape), whatever size its figure was made at.
 
     Parameters
     ----------
@@ -204,6 +352,7 @@ class Report:
             for name, page, png in self._pages:
                 fig = page() if callable(page) else page
                 try:
+                    _to_page_size(fig)
                     pdf.savefig(fig)
                     fig.set_layout_engine("none")  # keep the layout just computed
                     if png:

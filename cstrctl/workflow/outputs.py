@@ -20,6 +20,7 @@ import time
 from importlib.metadata import PackageNotFoundError, version
 
 from cstrctl import reports
+from cstrctl.plant import OUTFLOW_COEFF
 from cstrctl.workflow.config import RunConfig
 from cstrctl.workflow.result import RunResult
 from cstrctl.workflow.stages import _n_units, _Progress
@@ -78,11 +79,13 @@ def _finite(value):
 
 
 def _structure(model):
-    """The structure of a NARX model as a dict (lags, hidden units, training loss)."""
+    """The structure of a NARX model as a dict (lags, hidden units, training loss, network
+    inputs, and the input history it sees in seconds)."""
     return {"n_output_lags": int(model.n_output_lags), "n_input_lags": int(model.n_input_lags),
             "input_delay": int(model.input_delay),
             "n_hidden": int(model.hidden_layer_size), "loss": str(model.loss),
-            "dt": float(model.dt_)}
+            "dt": float(model.dt_), "n_inputs": int(model.n_network_inputs),
+            "input_memory": float(model.n_input_history_ * model.dt_)}
 
 
 def _billings(key, tests):
@@ -175,6 +178,34 @@ def run_warnings(result):
     return out + _config_warnings(result.config)
 
 
+def _scenarios(result):
+    """Per scenario: its description, noise, plant mismatch and setpoints (with whether the
+    simulated plant can hold each), read from its first run."""
+    out = {}
+    for name, runs in result.closed_loop.items():
+        res = next(iter(runs.values()))
+        info = res.metadata.get("scenario", {})
+        segments = res.metrics().segments
+        out[name] = {"description": str(info.get("description", "")),
+                     "noise_std": float(info.get("noise_std") or 0.0),
+                     "plant_mismatch": dict(info.get("plant_mismatch") or {}),
+                     "setpoints": [float(seg.setpoint) for seg in segments],
+                     "reachable": [bool(seg.reachable) for seg in segments]}
+    return out
+
+
+def _plant(result):
+    """The peak of the steady-state map and the level's time constant at the linear MPC's
+    operating input, ``2 (w1 + w2) / c^2`` for ``dh/dt = w1 + w2 - c sqrt(h)``."""
+    out = {}
+    if result.steady_state_map is not None:
+        peak = result.steady_state_map.peak
+        out.update(peak_w1=float(peak.w1), peak_Cb=float(peak.Cb))
+    w = result.config.lmpc.operating_input + result.config.plant.w2
+    out["level_time_constant"] = float(2.0 * w / OUTFLOW_COEFF ** 2)
+    return out
+
+
 def summary_dict(result):
     """The ``summary.json`` content of a run (identification and closed-loop metrics).
 
@@ -196,6 +227,9 @@ def summary_dict(result):
                 "u_min", "u_max", "failed_steps", "solve_ms_median", "solve_ms_p95",
                 "max_abs_offset_reachable", "n_unreachable", "n_unsettled_reachable",
                 "max_settling_time_reachable", ...}}},
+             "scenarios": {SCENARIO: {"description", "noise_std", "plant_mismatch",
+                "setpoints", "reachable"}},
+             "plant": {"peak_w1", "peak_Cb", "level_time_constant"},
              "hidden_size_sweep": ..., "config": ..., "metadata": ...,
              "warnings": [str, ...]}
 
@@ -254,7 +288,8 @@ def summary_dict(result):
                 "failed_steps": int(m.n_failed),
                 "solve_ms_median": _finite(m.solve_ms_median),
                 "solve_ms_p95": _finite(m.solve_ms_p95)}
-    out = {"identification": ident, "closed_loop": closed}
+    out = {"identification": ident, "closed_loop": closed, "scenarios": _scenarios(result),
+           "plant": _plant(result)}
     if result.sweep is not None:
         out["hidden_size_sweep"] = result.sweep.to_dict()
     out["config"] = result.config.to_dict()
@@ -263,18 +298,21 @@ def summary_dict(result):
     return out
 
 
-def build_report(result):
-    """The pages of ``report.pdf`` from a run result.
+def build_report(result, summary=None):
+    """The pages of ``report.pdf`` from a run result, its findings first.
 
     Parameters
     ----------
     result : RunResult
+    summary : dict, optional
+        The run's :func:`summary_dict`, computed when omitted; the findings page is drawn
+        from it (:func:`cstrctl.reports.findings`).
 
     Returns
     -------
     cstrctl.reports.Report
     """
-    return reports.run_report(result)
+    return reports.run_report(result, summary_dict(result) if summary is None else summary)
 
 
 # ------------------------------------------------------------------------ running
@@ -396,12 +434,12 @@ def run(config=None, out_dir="reports", *, quick=False, progress=None):
         _run_stages(result, bar)
         bar.stage("report")
         start = time.perf_counter()
-        report = build_report(result)
+        summary = summary_dict(result)
+        report = build_report(result, summary)
         written = report.write(tmp, metadata={"Subject": "cstrctl run"})
         timings["report"] = round(time.perf_counter() - start, 3)
         _log.info("report done in %.1f s", timings["report"])
         models = _write_models(result.models, tmp)
-        summary = summary_dict(result)
         summary["models"] = models
         summary["report"] = {"n_pages": written["n_pages"], "pages": report.names}
         with open(os.path.join(tmp, "summary.json"), "w") as fh:

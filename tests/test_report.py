@@ -1,0 +1,181 @@
+"""Tests of the report's pages: one page size, wrapped text, per-column number formats,
+the settling and reachable-offset columns, the sweep page and the units on the axes."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+
+import matplotlib
+import numpy as np
+import pytest
+
+from cstrctl import reports
+from cstrctl.plant import CSTR, SteadyStateMap
+from cstrctl.reports._pages import _CHAR_EM, PAGE_SIZE, _fmt
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
+
+A4_PT = (841.68, 595.44)  # A4 landscape, as pdfinfo prints it
+
+
+def pdf_page_sizes(path):
+    """Every page's size in pt, from pdfinfo."""
+    info = subprocess.run(["pdfinfo", "-f", "1", "-l", "9999", str(path)],
+                          capture_output=True, text=True, check=True).stdout
+    sizes = []
+    for line in info.splitlines():
+        if line.startswith("Page") and "size:" in line:
+            w, _, h = line.split("size:")[1].split()[:3]
+            sizes.append((float(w), float(h)))
+    return sizes
+
+
+# ------------------------------------------------------------------- page size
+def _figures():
+    """Figures made at other sizes than the page's, with and without a layout engine."""
+    def small():
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        ax.plot([0, 1], [0, 1])
+        ax.set_xlabel("time (s)")
+        fig.tight_layout()
+        return fig
+
+    def constrained():
+        fig, ax = plt.subplots(figsize=(9, 5.5), layout="constrained")
+        ax.plot([0, 1])
+        return fig
+
+    return {"small": small, "constrained": constrained,
+            "map": SteadyStateMap.from_plant(CSTR(), n_points=60).plot,
+            "text": lambda: reports.text_figure("t", ["x" * 400] * 10),
+            "table": lambda: reports.table_figure("t", ["a", "b"], [[1.0, 2.0]])}
+
+
+@pytest.mark.skipif(shutil.which("pdfinfo") is None, reason="needs pdfinfo (poppler)")
+def test_every_page_is_a4_whatever_size_its_figure_was_made_at(tmp_path):
+    report = reports.Report("sizes")
+    for name, make in _figures().items():
+        report.add(name, make)
+    written = report.write(tmp_path)
+    sizes = pdf_page_sizes(written["pdf"])
+    assert len(sizes) == len(_figures())
+    for w, h in sizes:
+        assert (w, h) == pytest.approx(A4_PT, abs=0.5)
+
+
+def test_pages_are_made_at_the_page_size(tmp_path):
+    """Without pdfinfo: the PNG of each page has the page's aspect ratio."""
+    report = reports.Report("sizes")
+    for name, make in _figures().items():
+        report.add(name, make)
+    written = report.write(tmp_path, dpi=20)
+    for path in written["pngs"]:
+        image = plt.imread(path)
+        assert image.shape[1] / image.shape[0] == pytest.approx(PAGE_SIZE[0] / PAGE_SIZE[1],
+                                                                rel=0.02)
+
+
+# ------------------------------------------------------------------ wrapped text
+@pytest.mark.parametrize("n_lines, length", [(5, 300), (40, 120), (150, 60), (100, 90)])
+def test_long_lines_wrap_inside_their_column(n_lines, length):
+    lines = [f"  key{i} = " + "['steps', 'falling-branch', " * (length // 28) for i in
+             range(n_lines)]
+    size, columns = reports.layout_text(lines, fontsize=9)
+    chars = int(((0.9 / len(columns)) - 0.01) * PAGE_SIZE[0] * 72 / (_CHAR_EM * size))
+    drawn = [text for column in columns for text, _ in column]
+    assert all(len(text) <= chars for text in drawn)
+    # nothing is lost: every word of the input is on the page, in order
+    assert " ".join(" ".join(drawn).split()) == " ".join(" ".join(lines).split())
+    assert len(columns) <= 3 and 5 <= size <= 9
+
+
+def test_text_beyond_a_page_says_how_much_is_not_shown():
+    lines = [f"line {i} " + "x" * 80 for i in range(2000)]
+    _, columns = reports.layout_text(lines, fontsize=9)
+    drawn = [text for column in columns for text, _ in column]
+    assert len(columns) == 3
+    assert drawn[-1].startswith("... ") and drawn[-1].endswith(" more lines not shown")
+    assert int(drawn[-1].split()[1]) + len(drawn) - 1 >= 2000
+
+
+def test_a_long_config_value_wraps_on_the_page():
+    fig = reports.text_figure("Configuration", ["[scenarios]", "  names = " + repr(
+        ("matlab-demo", "steps", "disturbance", "near-peak", "falling-branch") * 6)])
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    right = max(t.get_window_extent(renderer).x1 for t in fig.texts)
+    assert right <= fig.bbox.width * 0.97  # no text past the page's right edge
+    plt.close(fig)
+
+
+def test_headings_are_bold():
+    fig = reports.text_figure("t", [("Heading", True), "body"])
+    weights = {t.get_text(): t.get_fontweight() for t in fig.texts}
+    assert weights["Heading"] == "bold" and weights["body"] == "normal"
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------ number formats
+@pytest.mark.parametrize("column, expected", [
+    ([6.288e-4, 0.00777, 0.05], ["0.00063", "0.00777", "0.05000"]),
+    ([47.44, 0.504, 0.077], ["47.440", "0.504", "0.077"]),
+    ([2.67, 7.1e-6, 0.0], ["2.67000", "0.00001", "0.00000"]),
+    ([2.67, 3e-6, 0.0], ["2.67000", "<0.00001", "0.00000"]),
+    ([1.5e6, 3.0], ["1.500e+06", "3.000e+00"]),
+    ([float("inf"), 14.6, float("nan")], ["never", "14.60", "-"]),
+    ([-0.25, 0.5], ["-0.2500", "0.5000"]),
+])
+def test_numbers_of_a_column_share_one_format(column, expected):
+    rows = [["x", v, 3] for v in column]
+    formats = reports.column_formats(rows)
+    assert [formats[1](row[1]) for row in rows] == expected
+    assert [formats[2](row[2]) for row in rows] == ["3"] * len(column)
+    assert formats[0]("x") == "x"
+    decimals = {len(s.split(".")[1]) for s in expected if "." in s and "e" not in s
+                and not s.startswith("<")}
+    assert len(decimals) <= 1
+
+
+def test_a_table_page_uses_the_column_formats():
+    fig = reports.table_figure("t", ["a", "b"], [[6.288e-4, 1], [0.00777, 2]])
+    texts = {t.get_text() for t in fig.axes[0].tables[0].get_celld().values()
+             for t in [t.get_text()]}
+    assert {"0.000629", "0.007770"} <= texts and "6.288e-04" not in texts
+    plt.close(fig)
+
+
+def test_single_values_still_format_alone():
+    assert _fmt(math.inf) == "never" and _fmt(1.5e-6) == "1.500e-06"
+
+
+# ------------------------------------------------------------------- the figures
+def test_the_gain_is_signed_on_a_linear_axis_without_kinks():
+    fig = SteadyStateMap.from_plant(CSTR(), n_points=200).plot()
+    axg = fig.axes[-1]
+    assert axg.get_yscale() == "linear"
+    line = axg.get_lines()[0]
+    gain = np.asarray(line.get_ydata())
+    assert gain.min() < 0 < gain.max()  # signed: both sides of the peak
+    low, high = axg.get_ylim()
+    assert low < -1.0 and high < 20  # the operating range, not the 112 at w1 = 0.05
+    assert any("off the axis" in t.get_text() for t in axg.texts)
+    assert "mol s/l" in axg.get_ylabel()
+    plt.close(fig)
+
+
+def test_every_closed_loop_axis_has_a_unit():
+    from cstrctl.plotting.closed_loop import plot_closed_loop
+    from types import SimpleNamespace
+
+    t = np.arange(10) * 0.2
+    res = SimpleNamespace(t=t, y=np.ones(10), y_measured=np.ones(10), u=np.ones(10),
+                          r=np.ones(10), h=np.ones(10), u_bounds=(0.0, 4.0), scenario="s",
+                          controller="c")
+    fig = plot_closed_loop(res)
+    labels = [ax.get_ylabel() for ax in fig.axes] + [fig.axes[-1].get_xlabel()]
+    assert all("(" in label and ")" in label for label in labels), labels
+    assert "model units" not in " ".join(labels)
+    plt.close(fig)
