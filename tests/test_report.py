@@ -6,19 +6,23 @@ from __future__ import annotations
 import math
 import shutil
 import subprocess
+from types import SimpleNamespace
 
-import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
 from cstrctl import reports
 from cstrctl.plant import CSTR, SteadyStateMap
+from cstrctl.plotting.closed_loop import plot_closed_loop
 from cstrctl.reports._pages import _CHAR_EM, PAGE_SIZE, _fmt
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
-
 A4_PT = (841.68, 595.44)  # A4 landscape, as pdfinfo prints it
+
+
+@pytest.fixture(autouse=True)
+def _agg():
+    plt.switch_backend("Agg")  # no display needed
 
 
 def pdf_page_sizes(path):
@@ -167,9 +171,6 @@ def test_the_gain_is_signed_on_a_linear_axis_without_kinks():
 
 
 def test_every_closed_loop_axis_has_a_unit():
-    from cstrctl.plotting.closed_loop import plot_closed_loop
-    from types import SimpleNamespace
-
     t = np.arange(10) * 0.2
     res = SimpleNamespace(t=t, y=np.ones(10), y_measured=np.ones(10), u=np.ones(10),
                           r=np.ones(10), h=np.ones(10), u_bounds=(0.0, 4.0), scenario="s",

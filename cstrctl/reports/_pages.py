@@ -147,8 +147,8 @@ def layout_text(lines, *, fontsize, width=0.9, height=0.84, max_columns=_MAX_COL
             if fits or (n_cols == max_columns and size <= min_fontsize):
                 if not fits:  # more than a page: say so, never drop lines silently
                     n_shown = per_col * n_cols - 1
-                    wrapped = wrapped[:n_shown] + [
-                        (f"... {len(wrapped) - n_shown} more lines not shown", False)]
+                    more = f"... {len(wrapped) - n_shown} more lines not shown"
+                    wrapped = [*wrapped[:n_shown], (more, False)]
                 columns = [wrapped[i:i + per_col] for i in range(0, len(wrapped), per_col)]
                 return size, columns or [[]]
         size -= 0.5
