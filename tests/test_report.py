@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cstrctl import reports
+from cstrctl.narx import SweepResult
 from cstrctl.plant import CSTR, SteadyStateMap
 from cstrctl.plotting.closed_loop import plot_closed_loop
 from cstrctl.reports._pages import _CHAR_EM, PAGE_SIZE, _fmt
@@ -180,3 +181,75 @@ def test_every_closed_loop_axis_has_a_unit():
     assert all("(" in label and ")" in label for label in labels), labels
     assert "model units" not in " ".join(labels)
     plt.close(fig)
+
+
+# ------------------------------------------------------- settling, offsets, the sweep
+def _metrics(**changes):
+    base = dict(iae=1.0, ise=0.1, tv_u=2.0, max_overshoot=1.0, segments=[None] * 5,
+                n_unreachable=1, max_settling_time_reachable=12.4, n_unsettled_reachable=0,
+                max_abs_offset_reachable=0.003, u_min=0.0, u_max=4.0, n_failed=0,
+                solve_ms_median=0.2, solve_ms_p95=0.4)
+    return SimpleNamespace(**{**base, **changes})
+
+
+@pytest.mark.parametrize("changes, settling, unsettled", [
+    ({}, "12.40", "0 of 4"),
+    ({"max_settling_time_reachable": math.inf, "n_unsettled_reachable": 2}, "never",
+     "2 of 4"),
+    ({"n_unreachable": 5, "max_settling_time_reachable": math.nan}, "-", "0 of 0"),
+])
+def test_an_unsettled_loop_never_shows_a_small_settling_time(changes, settling, unsettled):
+    runs = {"s": {"pi": SimpleNamespace(metrics=lambda: _metrics(**changes)),
+                  "lmpc": SimpleNamespace(metrics=lambda: _metrics(
+                      max_settling_time_reachable=3.0))}}
+    rows = reports._metrics_rows(runs)
+    header = reports.METRICS_HEADER
+    formats = reports.column_formats(rows)
+    cells = dict(zip(header, (f(v) for f, v in zip(formats, rows[0], strict=True)),
+                     strict=True))
+    assert cells["max settling\ntime (s)*"] == settling
+    assert cells["unsettled\nsegments*"] == unsettled
+    assert cells["max |offset|\n(mol/l)*"] == "0.003000"
+    assert cells["unreach-\nable"] == f"{changes.get('n_unreachable', 1)} of 5"
+    assert cells["failed\nsteps"] == "0"
+
+
+def _sweep(best_size, sizes=(3, 5, 7, 10)):
+    rows = tuple({"n_output_lags": 2, "n_input_lags": 2, "hidden_layer_size": n,
+                  "n_params": 7 * n, "fit_time": 1.0, "train_one_step": 0.01,
+                  "val_one_step": 0.01 * (1 + 0.01 * abs(n - best_size)),
+                  "val_k_step": 0.05, "val_free_run": 0.5, "k": 7} for n in sizes)
+    return SweepResult(rows=rows)
+
+
+def _sweep_title(sweep):
+    models = {"paper": SimpleNamespace(hidden_layer_size=7, n_network_inputs=4),
+              "control": SimpleNamespace(hidden_layer_size=5, n_network_inputs=24)}
+    fig = reports._sweep_figure(sweep, SimpleNamespace(models=models))
+    title = " ".join(fig.axes[0].get_title().split())
+    plt.close(fig)
+    return title
+
+
+@pytest.mark.parametrize("best, expected", [
+    (10, "Lowest validation one-step NRMSE: 10 hidden units"),
+    (7, "That is the paper's size, 7: the sweep confirms it."),
+    (3, "Lowest validation one-step NRMSE: 3 hidden units"),
+])
+def test_the_sweep_page_says_which_size_each_model_uses_and_why(best, expected):
+    title = _sweep_title(_sweep(best))
+    assert expected in title
+    assert "Used: paper: 7 (4-7-1; the paper's Table 2" in title
+    assert "control: 5 (24-5-1; the NNMPC's model" in title
+    if best != 7:
+        assert f"At the paper's 7 units it is 0.0{1 + 0.01 * abs(7 - best):.4g}"[:30] \
+            in title
+        assert "so the paper's size is kept" in title
+
+
+def test_a_sweep_far_ahead_of_the_paper_says_the_sizes_stay_configured():
+    sweep = _sweep(10)
+    rows = [dict(r, val_one_step=0.005 if r["hidden_layer_size"] == 10 else 0.01)
+            for r in sweep.rows]
+    title = _sweep_title(type(sweep)(rows=tuple(rows)))
+    assert "100 % higher: more than 5 %, yet the models keep their configured sizes" in title

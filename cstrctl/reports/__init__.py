@@ -289,6 +289,11 @@ def _chosen_sizes(result):
     return out
 
 
+#: A sweep's best hidden size less than this much (percent of the validation error) ahead
+#: of the paper's keeps the paper's size.
+SWEEP_KEEP = 5.0
+
+
 def _sweep_figure(sweep, result=None):
     import matplotlib.pyplot as plt  # matplotlib only when drawing
 
@@ -299,7 +304,8 @@ def _sweep_figure(sweep, result=None):
     rows = [r for r in sweep.rows if r["n_output_lags"] == best["n_output_lags"]
             and r["n_input_lags"] == best["n_input_lags"]]
     paper = result.models.get("paper") if result is not None else None
-    lines = [f"Lowest validation {sweep.criterion.replace('_', ' ')} NRMSE: {size} hidden "
+    criterion = sweep.criterion.removeprefix("val_").replace("_", "-")
+    lines = [f"Lowest validation {criterion} NRMSE: {size} hidden "
              f"units ({best[sweep.criterion]:.4g}) of " + ", ".join(
                  str(r["hidden_layer_size"]) for r in rows) + " tried."]
     if paper is not None:
@@ -307,8 +313,14 @@ def _sweep_figure(sweep, result=None):
         if at_paper and paper.hidden_layer_size != size:
             gap = 100 * (at_paper[0][sweep.criterion] / best[sweep.criterion] - 1)
             lines.append(f"At the paper's {paper.hidden_layer_size} units it is "
-                         f"{at_paper[0][sweep.criterion]:.4g}, {gap:.3g} % higher. ")
-    lines.append("The sweep checks the paper's choice; it does not pick the sizes. Used: "
+                         f"{at_paper[0][sweep.criterion]:.4g}, {gap:.3g} % higher"
+                         + (f": within {SWEEP_KEEP:g} %, so the paper's size is kept."
+                            if gap <= SWEEP_KEEP else
+                            f": more than {SWEEP_KEEP:g} %, yet the models keep their "
+                            "configured sizes ([models.NAME] hidden_layer_size)."))
+        elif at_paper:
+            lines.append(f"That is the paper's size, {size}: the sweep confirms it.")
+    lines.append("The sweep checks the paper's choice; it does not set the sizes. Used: "
                  + "; ".join(_chosen_sizes(result) if result is not None else []) + ".")
     ax.set_title("Hidden-size sweep of the paper's structure (validation block)\n"
                  + textwrap.fill(" ".join(lines), 150), fontsize=10)
