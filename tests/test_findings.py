@@ -8,11 +8,12 @@ and the reasons are read from the numbers, never fixed in advance.
 from __future__ import annotations
 
 import copy
+import json
 import re
 
 import pytest
 
-from cstrctl.reports import findings, findings_lines
+from cstrctl.reports import CONTROLLER_NAMES, findings, findings_lines
 
 TESTS = ("ee", "ue", "e_eu", "u2_e", "u2_e2", "ye_e2", "ye_u2")
 
@@ -275,3 +276,32 @@ def test_lines_are_wrapped_to_the_width():
     lines = findings_lines(summary(), width=60)
     assert max(len(line) for line in lines) <= 60
     assert lines[0] == "Which model controls, and why"
+
+
+# ------------------------------------------------------------------ a real run
+@pytest.mark.slow
+def test_the_quick_run_opens_with_its_findings(quick_run):
+    out, _ = quick_run
+    s = json.loads((out / "summary.json").read_text())
+    assert s["report"]["pages"][0] == "findings"
+    assert set(s["scenarios"]) == set(s["closed_loop"])
+    assert {"peak_Cb", "level_time_constant"} <= set(s["plant"])
+    for entry in s["identification"].values():
+        assert entry["structure"]["input_memory"] > 0
+    sections = dict(findings(s))
+    name = s["config"]["models"]["nnmpc"]
+    assert sections["Which model controls, and why"][0].startswith(
+        f"The NNMPC predicts with the '{name}' model")
+    wins = sections["Who wins each scenario (IAE, lower is better)"]
+    assert [line.split(":")[0].split(" (")[0] for line in wins] == list(s["closed_loop"])
+    for line, runs in zip(wins, s["closed_loop"].values(), strict=True):
+        best = min((c for c in runs if c != "open-loop"), key=lambda c: runs[c]["iae"])
+        assert f"{CONTROLLER_NAMES[best]} has the lowest IAE, {runs[best]['iae']:.4g}" in line
+
+
+def test_a_longer_history_is_cited_only_where_it_does_better_in_free_run():
+    s = summary()
+    s["identification"]["control"]["nrmse_free_run_test"] = 2.5  # worse than the paper's
+    text = " ".join(_section(s, "The paper"))
+    assert "The 'best' model, with 200 s of input history, reaches 0.2" in text
+    assert "'control' model" not in text

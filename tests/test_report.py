@@ -127,8 +127,9 @@ def test_headings_are_bold():
 @pytest.mark.parametrize("column, expected", [
     ([6.288e-4, 0.00777, 0.05], ["0.00063", "0.00777", "0.05000"]),
     ([47.44, 0.504, 0.077], ["47.440", "0.504", "0.077"]),
-    ([2.67, 7.1e-6, 0.0], ["2.67000", "0.00001", "0.00000"]),
-    ([2.67, 3e-6, 0.0], ["2.67000", "<0.00001", "0.00000"]),
+    ([2.67, 7.1e-6, 0.0], ["2.6700", "<0.0001", "0.0000"]),
+    ([2.67, 6e-5, 0.0], ["2.6700", "0.0001", "0.0000"]),
+    ([43.7362, 0.0042], ["43.736", "0.004"]),
     ([1.5e6, 3.0], ["1.500e+06", "3.000e+00"]),
     ([float("inf"), 14.6, float("nan")], ["never", "14.60", "-"]),
     ([-0.25, 0.5], ["-0.2500", "0.5000"]),
@@ -149,6 +150,23 @@ def test_a_table_page_uses_the_column_formats():
     texts = {t.get_text() for t in fig.axes[0].tables[0].get_celld().values()
              for t in [t.get_text()]}
     assert {"0.000629", "0.007770"} <= texts and "6.288e-04" not in texts
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("n_rows", [3, 25, 60])
+def test_every_cell_text_fits_inside_its_cell(n_rows):
+    header = ["model", "structure", "correlation tests\nnoise-free", "NRMSE\n1-step"]
+    rows = [["control", "24-7-1, na=2 nb=2 nk=0 + 20 block means, k_step loss",
+             "2 pass, 1 FAIL, 4 insufficient data of 7; N 748", 0.1 * (i + 1)]
+            for i in range(n_rows)]
+    fig = reports.table_figure("t", header, rows, col_widths=[1, 1, 1, 1])
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for cell in fig.axes[0].tables[0].get_celld().values():
+        box, text = cell.get_window_extent(renderer), cell.get_text()
+        extent = text.get_window_extent(renderer)
+        assert box.x0 - 0.5 <= extent.x0 and extent.x1 <= box.x1 + 0.5, text.get_text()
+        assert box.y0 - 0.5 <= extent.y0 and extent.y1 <= box.y1 + 0.5, text.get_text()
     plt.close(fig)
 
 

@@ -68,7 +68,7 @@ def steady_state_map_plot(ss_map):
         off = np.isfinite(m.gain) & (m.gain > high + pad)
         if np.any(off):
             k = int(np.argmax(np.where(off, m.gain, -np.inf)))
-            axg.annotate(f"{m.gain[k]:.0f} at $w_1$ = {m.w1[k]:.2f} (off the axis)",
+            axg.annotate(f"rises to {m.gain[k]:.0f} at $w_1$ = {m.w1[k]:.2f} (off the axis)",
                          xy=(_GAIN_FROM, high + pad), xytext=(_GAIN_FROM + 0.3, high),
                          fontsize=7, arrowprops={"arrowstyle": "->", "color": "0.4"})
     axg.grid(True, alpha=0.3)

@@ -83,10 +83,12 @@ def _title_lines(result):
 
 
 def _config_lines(config):
+    """Each TOML table of the run's configuration: its name (bold) and its keys on one
+    wrapped line, ``key = value; key = value``."""
     def table(name, values):
-        lines = [f"[{name}]"]
-        lines += [f"  {key} = {value}" for key, value in values.items()
-                  if not isinstance(value, dict)]
+        scalars = [f"{key} = {value}" for key, value in values.items()
+                   if not isinstance(value, dict)]
+        lines = [(f"[{name}]", True)] + (["  " + "; ".join(scalars)] if scalars else [])
         for key, value in values.items():
             if isinstance(value, dict):
                 lines += table(f"{name}.{key}", value)

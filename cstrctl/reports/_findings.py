@@ -126,10 +126,12 @@ def _paper_findings(summary):
                      f"whose time constant is about {_g(tau, 3)} s and which sets the "
                      "plant's gain (docs/design.md sections 1 and 8)")
         text += "."
+        # the models with a longer input history that do better in free run
         longer = [(m, e) for m, e in summary["identification"].items()
                   if m != "paper" and e["structure"].get("input_memory") is not None
                   and memory is not None and e["structure"]["input_memory"] > memory
-                  and e.get("nrmse_free_run_test") is not None]
+                  and e.get("nrmse_free_run_test") is not None
+                  and e["nrmse_free_run_test"] < free]
         for m, e in longer:
             text += (f" The '{m}' model, with {_g(e['structure']['input_memory'], 3)} s of "
                      f"input history, reaches {_g(e['nrmse_free_run_test'])} in free run.")

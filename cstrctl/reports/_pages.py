@@ -53,7 +53,7 @@ def column_formats(rows):
     """One format per table column, so that the numbers of a column read alike.
 
     A column's finite floats share one fixed number of decimals: enough for 4 significant
-    digits of its largest magnitude and 2 of its smallest, but at most 2 more than the
+    digits of its largest magnitude and 2 of its smallest, but at most 1 more than the
     first and at most 6; a non-zero value that would show as 0 is shown as ``<0.001``
     (at 3 decimals). A column whose largest magnitude is 1e5 or more is scientific.
     Ints, booleans, strings, NaN (``-``) and inf (``never``: a time that never came) are
@@ -83,7 +83,7 @@ def column_formats(rows):
             continue
         d_large = max(0, 3 - math.floor(math.log10(largest)))
         d_small = 1 - math.floor(math.log10(smallest))
-        decimals = max(0, min(max(d_large, d_small), d_large + 2, 6))
+        decimals = max(0, min(max(d_large, d_small), d_large + 1, 6))
         formats.append(functools.partial(_fixed, decimals=decimals))
     return formats
 
@@ -202,7 +202,8 @@ def table_figure(title, header, rows, *, notes=None, col_widths=None):
     notes : str, optional
         A paragraph below the table (definitions, units).
     col_widths : list of float, optional
-        Relative column widths.
+        Smallest relative column widths; every column is at least as wide as its longest
+        text, and the font (at most 9 pt) shrinks until the table fits the page.
 
     Returns
     -------
@@ -212,28 +213,51 @@ def table_figure(title, header, rows, *, notes=None, col_widths=None):
 
     fig = plt.figure(figsize=PAGE_SIZE)
     fig.text(0.05, 0.95, title, fontsize=15, weight="bold", va="top")
-    ax = fig.add_axes((0.04, 0.12, 0.92, 0.76))
+    box = (0.04, 0.14, 0.92, 0.76)
+    ax = fig.add_axes(box)
     ax.axis("off")
     formats = column_formats(rows)
     cells = [[fmt(v) for fmt, v in zip(formats, row, strict=False)] for row in rows] \
         or [["-"] * len(header)]
-    height = min(0.06, 0.95 / (len(cells) + 1))
-    if col_widths is not None:
-        total = float(sum(col_widths))
-        col_widths = [w / total for w in col_widths]
+    widths, size = _table_layout(header, cells, col_widths, box)
+    header_lines = max(h.count("\n") + 1 for h in header)
+    row_height = _ROW_EM * size / (box[3] * PAGE_SIZE[1] * 72)
     table = ax.table(cellText=cells, colLabels=list(header), loc="upper center",
-                     cellLoc="center", colWidths=col_widths)
+                     cellLoc="center", colWidths=widths)
     table.auto_set_font_size(False)
-    table.set_fontsize(8 if len(header) > 8 else 9)
-    two_lines = any("\n" in h for h in header)
+    table.set_fontsize(size)
     for (row, _), cell in table.get_celld().items():
-        cell.set_height(height * (1.8 if row == 0 and two_lines else 1.0))
+        cell.set_height(row_height * (0.6 + 0.6 * header_lines if row == 0 else 1.0))
         if row == 0:
             cell.set_text_props(weight="bold")
             cell.set_facecolor("0.9")
     if notes:  # wrapped here: matplotlib's own wrapping runs to the page's edge
-        fig.text(0.05, 0.06, textwrap.fill(notes, 175), fontsize=8, va="bottom")
+        fig.text(0.05, 0.04, textwrap.fill(notes, 175), fontsize=8, va="bottom")
     return fig
+
+
+#: Widest character of a table's font (DejaVu Sans; digits are 0.64 em), in em.
+_TABLE_CHAR_EM = 0.64
+#: Height of a table row, in units of the font size.
+_ROW_EM = 2.0
+
+
+def _table_layout(header, cells, col_widths, box):
+    """Column widths (fractions of the table) that hold each column's longest text, and the
+    largest font size (at most 9 pt, at least 5) at which every column and row fits."""
+    chars = []
+    for j, head in enumerate(header):
+        texts = [*head.split("\n")] + [row[j] for row in cells if j < len(row)]
+        chars.append(max(len(t) for t in texts) + 2)
+    if col_widths is not None:  # a minimum share of the width for each column
+        total = float(sum(col_widths))
+        chars = [max(c, w / total * sum(chars)) for c, w in zip(chars, col_widths,
+                                                                  strict=True)]
+    width_pt = box[2] * PAGE_SIZE[0] * 72
+    height_pt = box[3] * PAGE_SIZE[1] * 72
+    n_lines = len(cells) + 1.2 * max(h.count("\n") + 1 for h in header)
+    size = min(9.0, width_pt / (sum(chars) * _TABLE_CHAR_EM), height_pt / (n_lines * _ROW_EM))
+    return [c / sum(chars) for c in chars], max(5.0, size)
 
 
 def write_png(fig, path, *, dpi=110):
