@@ -43,7 +43,7 @@ def steady_state_map_plot(ss_map):
             ax.plot(m.w1, m.Cb[:, j], style, color="C0", label=label)
     ax.plot(m.peak.w1, m.peak.Cb, "o", color="C3",
             label=f"peak: $C_b$ = {m.peak.Cb:.3f} at $w_1$ = {m.peak.w1:.3f}")
-    ax.axvline(m.peak.w1, color="C3", lw=0.8, ls=":")
+    ax.axvline(m.peak.w1, ymin=0.66, color="C3", lw=0.8, ls=":")  # above the inset
     ax.set_ylabel("steady-state $C_b$ (mol/l)")
     ax.set_title("Steady-state map of the CSTR")
     ax.legend(loc="center left", bbox_to_anchor=(0.68, 0.45), fontsize=7)
