@@ -268,14 +268,13 @@ def _metrics_pages(report, result, model_line):
              "|r - Cb| at a segment's end; 'unreachable' counts the setpoints the plant "
              "cannot hold (flagged, not scored). Solve times per controller step."
              + (f" {model_line}." if model_line else ""))
-    widths = [1.9, 1.0, 0.8, 0.8, 0.7, 0.8, 0.95, 0.85, 0.95, 0.7, 0.9, 0.6, 0.85, 0.85]
     for name, title, mismatch in groups:
         chosen = {s: runs for s, runs in result.closed_loop.items()
                   if runs and mismatched(runs) == mismatch}
         if chosen:
             report.add(name, functools.partial(
-                table_figure, title, METRICS_HEADER, _metrics_rows(chosen), notes=notes,
-                col_widths=widths), png=False)
+                table_figure, title, METRICS_HEADER, _metrics_rows(chosen), notes=notes),
+                png=False)
 
 
 def _chosen_sizes(result):

@@ -180,8 +180,7 @@ def identification_tables(report, result):
             rows.append(row)
     report.add("identification-statistics", functools.partial(
         table_figure, "Identification: structure, NRMSE = RMSE / std(y), correlation tests",
-        header, rows, col_widths=[0.75, 0.5, 4.0, 0.7, 0.85, 0.75, 0.75, 0.75, 1.85]
-        + ([1.85] if noisy else []),
+        header, rows,
         notes=f"Each model at its own sample time dt; weights = hidden (inputs + 2) + 1. NRMSE "
               f"of one-step, {k}-step-ahead ({k} samples at dt) and free-run predictions on "
               "the model's training block, its validation block (last 25 % of its record; "
@@ -204,7 +203,7 @@ def identification_tables(report, result):
                         + [_test_cell(t, tests.n_samples) for t in tests])
     report.add("billings-tests", functools.partial(
         table_figure, "Correlation tests: lags outside the 95 % band / lags counted (allowed)",
-        header, rows, col_widths=[0.8, 1.1, 0.6] + [1.4] * len(first),
+        header, rows,
         notes="Band +-1.96/sqrt(N), correlations with the mean removed. A test fails when "
               "more lags fall outside than a white residual would give with probability 5 % "
               "(the count's null distribution accounts for correlated lags); N = residual "

@@ -236,8 +236,8 @@ def table_figure(title, header, rows, *, notes=None, col_widths=None):
     return fig
 
 
-#: Widest character of a table's font (DejaVu Sans; digits are 0.64 em), in em.
-_TABLE_CHAR_EM = 0.64
+#: Mean character width of a table's text (DejaVu Sans: digits 0.64 em, letters less), in em.
+_TABLE_CHAR_EM = 0.56
 #: Height of a table row, in units of the font size.
 _ROW_EM = 2.0
 
