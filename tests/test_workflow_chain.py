@@ -56,9 +56,9 @@ def test_run_writes_every_model_and_the_summary_names_them(tmp_path, monkeypatch
     result = {}
     original = workflow.build_report
 
-    def keep(res):
+    def keep(res, *args):  # run() passes the summary the findings page is drawn from
         result["run"] = res
-        return original(res)
+        return original(res, *args)
 
     monkeypatch.setattr("cstrctl.workflow.outputs.build_report", keep)
     summary = workflow.run(_config(), tmp_path, progress=False)
