@@ -8,6 +8,7 @@ A number in a markdown cell is supported when one of these holds:
   previous and the next markdown cell), so a claim is checked against the output it
   describes; after "about", "~" or "≈" an integer may differ by up to 10 % and a decimal
   by one unit of its last digit;
+- written as a percentage ("25 %"), it matches the fraction (a literal 0.25) as well;
 - it is listed, with the reason, in the notebook's metadata
   ``{"cstrctl": {"given_numbers": {"1986": "year of Billings and Voon"}}}`` (problem data,
   years, figure numbers: numbers no code computes).
@@ -21,8 +22,9 @@ from __future__ import annotations
 import io
 import re
 import tokenize
+from typing import NamedTuple
 
-__all__ = ["NUMBER", "code_literals", "output_numbers", "prose_numbers",
+__all__ = ["NUMBER", "ProseNumber", "code_literals", "output_numbers", "prose_numbers",
            "unsupported_numbers"]
 
 #: A decimal number not glued to a word, a symbol's subscript or another number.
@@ -30,9 +32,22 @@ NUMBER = re.compile(r"(?<![\w.^])(\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)(?![\w.]*\w)(?!
 #: Words that make the number after them an approximate claim (10 % tolerance).
 _APPROXIMATE = re.compile(r"(about|around|roughly|nearly|approximately|~|≈|\\approx|"
                           r"\\sim)\s*\$?\s*$", re.IGNORECASE)
+_PERCENT = re.compile(r"\s*\\?%")
 _CODE_SPAN = re.compile(r"`[^`]*`")
 _LINK_TARGET = re.compile(r"\]\([^)]*\)")
 _APPROX_TOLERANCE = 0.10
+
+
+class ProseNumber(NamedTuple):
+    """One number of the prose: as written, its value and how close a match must be."""
+
+    text: str
+    value: float
+    #: Half a unit of the last written digit, widened after "about" (see the module).
+    tolerance: float
+    approximate: bool
+    #: Written as a percentage ("25 %"): a printed 0.25 matches too.
+    percent: bool
 
 
 def _decimals(text):
@@ -50,9 +65,8 @@ def prose_numbers(markdown):
 
     Returns
     -------
-    list of tuple
-        ``(text, value, tolerance, approximate)`` per number, in order: ``tolerance`` is
-        half a unit of the last written digit, widened after "about" (see the module).
+    list of ProseNumber
+        One per number, in order.
     """
     text = _LINK_TARGET.sub("]", _CODE_SPAN.sub(" ", markdown))
     found = []
@@ -66,7 +80,8 @@ def prose_numbers(markdown):
             tolerance = max(tolerance, _APPROX_TOLERANCE * abs(value))
         elif approximate:
             tolerance *= 2.0
-        found.append((written, value, tolerance, approximate))
+        percent = bool(_PERCENT.match(text, match.end()))
+        found.append(ProseNumber(written, value, tolerance, approximate, percent))
     return found
 
 
@@ -173,11 +188,15 @@ def unsupported_numbers(nb):
         if cell.cell_type != "markdown":
             continue
         printed = output_numbers(_beside(nb, index))
-        for written, value, tolerance, approximate in prose_numbers(cell.source):
+        for number in prose_numbers(cell.source):
+            written, approximate = number.text, number.approximate
             if written in given:
                 continue
-            slack = tolerance + 1e-12 * max(1.0, value)
-            if any(abs(v - value) <= slack for v in literals + printed):
+            targets = [(number.value, number.tolerance)]
+            if number.percent:
+                targets.append((number.value / 100, number.tolerance / 100))
+            if any(abs(v - value) <= tol + 1e-12 * max(1.0, value)
+                   for value, tol in targets for v in literals + printed):
                 continue
             where = cell.source.find(written)
             context = cell.source[max(0, where - 40):where + len(written) + 20]
