@@ -4,17 +4,21 @@ A number in a markdown cell is supported when one of these holds:
 
 - it is a numeric literal of the notebook's code (an input: ``n_samples=4000``, ``N2 = 7``);
 - it equals, to the precision it is written with (half a unit of its last digit), a
-  number printed by the code cells beside the markdown cell (the code cells between the
-  previous and the next markdown cell), so a claim is checked against the output it
-  describes; after "about", "~" or "≈" an integer may differ by up to 10 % and a decimal
-  by one unit of its last digit;
-- written as a percentage ("25 %"), it matches the fraction (a literal 0.25) as well;
+  number printed by a code cell beside the markdown cell (the code cells between the
+  previous and the next markdown cell), on an output line that shares a word with the
+  prose around the number (the line itself or the first line of its output, a table's
+  header): "the level falls to 10.2" is supported by a printed "level ... h = 10.2", not
+  by an unrelated "overshoot 10.2 %". After "about", "~" or "≈" an integer may differ by
+  up to 10 % and a decimal by one unit of its last digit;
+- written as a percentage ("25 %"), it matches the fraction (0.25) as well;
 - it is listed, with the reason, in the notebook's metadata
-  ``{"cstrctl": {"given_numbers": {"1986": "year of Billings and Voon"}}}`` (problem data,
-  years, figure numbers: numbers no code computes).
+  ``{"cstrctl": {"given_numbers": {"1986": "year of Billings and Voon"}}}`` (years, figure
+  numbers: numbers no code computes).
 
 Anything else is a stale or unsupported number: :func:`unsupported_numbers` lists them.
-Numbers inside words or symbols (``C_{b1}``, ``k_2``, ``n_h``) are not numbers of the prose.
+Numbers inside words or symbols (``C_{b1}``, ``k_2``, ``n_h``) are not numbers of the prose,
+nor are integers up to 10 inside formulas (indices and powers: ``u(k+i-1)^2``). Words are
+compared with symbols reduced to one spelling (``C_{b1}`` and ``Cb1`` are ``cb1``).
 """
 
 from __future__ import annotations
@@ -24,18 +28,37 @@ import re
 import tokenize
 from typing import NamedTuple
 
-__all__ = ["NUMBER", "ProseNumber", "code_literals", "output_numbers", "prose_numbers",
-           "unsupported_numbers"]
+__all__ = ["NUMBER", "PrintedNumber", "ProseNumber", "code_literals", "output_numbers",
+           "prose_numbers", "unsupported_numbers"]
 
 #: A decimal number not glued to a word, a symbol's subscript or another number.
 NUMBER = re.compile(r"(?<![\w.^])(\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)(?![\w.]*\w)(?!\.\d)")
-#: Words that make the number after them an approximate claim (10 % tolerance).
+#: Words that make the number after them an approximate claim.
 _APPROXIMATE = re.compile(r"(about|around|roughly|nearly|approximately|~|≈|\\approx|"
                           r"\\sim)\s*\$?\s*$", re.IGNORECASE)
 _PERCENT = re.compile(r"\s*\\?%")
-_CODE_SPAN = re.compile(r"`[^`]*`")
+_CODE_SPAN = re.compile(r"`([^`]*)`")
 _LINK_TARGET = re.compile(r"\]\([^)]*\)")
+_LIST_MARKER = re.compile(r"^\s*\d+\.(?=\s)", re.MULTILINE)
+_PRINTED = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+_WORD = re.compile(r"[a-z][a-z0-9]+")
+#: LaTeX and code spellings of a symbol reduced to one word: C_{b1}, Cb1 -> cb1; w_1 -> w1.
+_SYMBOL_NOISE = re.compile(r"[_{}\\$]|\\(?:mathrm|text|operatorname)")
+_MATH = re.compile(r"\$\$.*?\$\$|\$[^$]*\$", re.DOTALL)
+#: Integers up to this inside formulas are notation (indices, powers), not claims.
+_NOTATION_MAX = 10
+#: Words too common to tie a number to a printed line.
+_STOPWORDS = frozenset("""
+of to in at is on by as an or be it if so we no up do the and for with from that this are
+its per but not all has was one two three than then
+into onto over under each every both also only more most less much many very can may
+which while where when what who how there their them they these those here been being
+below above after before between within without about around nearly roughly same such
+printed print code cell cells shows show see gives give given other another
+""".split())
 _APPROX_TOLERANCE = 0.10
+#: Words either side of a prose number that form its context.
+_CONTEXT_WORDS = 12
 
 
 class ProseNumber(NamedTuple):
@@ -48,11 +71,32 @@ class ProseNumber(NamedTuple):
     approximate: bool
     #: Written as a percentage ("25 %"): a printed 0.25 matches too.
     percent: bool
+    #: Lower-case words of the prose around the number.
+    context: frozenset
+    #: The prose around the number, for messages.
+    excerpt: str
+
+
+class PrintedNumber(NamedTuple):
+    """One number printed by a code cell, with the words of its line and its heading."""
+
+    value: float
+    words: frozenset
+
+
+def _words(text):
+    return frozenset(_WORD.findall(_SYMBOL_NOISE.sub("", text.lower()))) - _STOPWORDS
 
 
 def _decimals(text):
     mantissa = re.split("[eE]", text)[0]
     return len(mantissa.split(".")[1]) if "." in mantissa else 0
+
+
+def _clean(markdown):
+    """The markdown without link targets and list numbers, code spans without numbers."""
+    text = _LIST_MARKER.sub(" ", _LINK_TARGET.sub("]", markdown))
+    return _CODE_SPAN.sub(lambda m: " " + re.sub(r"\d", " ", m.group(1)) + " ", text)
 
 
 def prose_numbers(markdown):
@@ -68,11 +112,15 @@ def prose_numbers(markdown):
     list of ProseNumber
         One per number, in order.
     """
-    text = _LINK_TARGET.sub("]", _CODE_SPAN.sub(" ", markdown))
+    text = _clean(markdown)
+    math = [m.span() for m in _MATH.finditer(text)]
     found = []
     for match in NUMBER.finditer(text):
         written = match.group(1)
         value = float(written)
+        in_math = any(a <= match.start() < b for a, b in math)
+        if in_math and "." not in written and value <= _NOTATION_MAX:
+            continue
         exponent = int(re.split("[eE]", written)[1]) if re.search("[eE]", written) else 0
         tolerance = 0.5 * 10.0 ** (exponent - _decimals(written))
         approximate = bool(_APPROXIMATE.search(text[max(0, match.start() - 20):match.start()]))
@@ -80,8 +128,13 @@ def prose_numbers(markdown):
             tolerance = max(tolerance, _APPROX_TOLERANCE * abs(value))
         elif approximate:
             tolerance *= 2.0
+        before = text[:match.start()].split()[-_CONTEXT_WORDS:]
+        after = text[match.end():].split()[:_CONTEXT_WORDS]
+        context = _words(" ".join(before + after))
         percent = bool(_PERCENT.match(text, match.end()))
-        found.append(ProseNumber(written, value, tolerance, approximate, percent))
+        excerpt = " ".join(text[max(0, match.start() - 40):match.end() + 20].split())
+        found.append(ProseNumber(written, value, tolerance, approximate, percent, context,
+                                 excerpt))
     return found
 
 
@@ -116,17 +169,15 @@ def code_literals(nb):
     return values
 
 
-def _output_text(cell):
-    parts = []
+def _output_texts(cell):
+    texts = []
     for output in cell.get("outputs", []):
         if output.get("output_type") == "stream":
-            parts.append(output.get("text", ""))
+            texts.append(output.get("text", ""))
         for mime in ("text/plain", "text/markdown", "text/latex"):
             if mime in output.get("data", {}):
-                parts.append(output["data"][mime])
-        if output.get("output_type") == "error":
-            parts.append(" ".join(output.get("traceback", [])))
-    return "\n".join(parts)
+                texts.append(output["data"][mime])
+    return texts
 
 
 def output_numbers(cells):
@@ -139,18 +190,23 @@ def output_numbers(cells):
 
     Returns
     -------
-    list of float
-        Absolute values (a prose "falls by 0.3" matches a printed -0.3).
+    list of PrintedNumber
+        Absolute values (a prose "falls by 0.3" matches a printed -0.3), each with the
+        words of its line and of the first line of its output.
     """
-    number = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
-    values = []
+    printed = []
     for cell in cells:
-        for written in number.findall(_output_text(cell)):
-            try:
-                values.append(abs(float(written)))
-            except ValueError:
-                continue
-    return values
+        for text in _output_texts(cell):
+            lines = [line for line in text.splitlines() if line.strip()]
+            heading = _words(lines[0]) if lines else frozenset()
+            for line in lines:
+                words = _words(line) | heading
+                for written in _PRINTED.findall(line):
+                    try:
+                        printed.append(PrintedNumber(abs(float(written)), words))
+                    except ValueError:
+                        continue
+    return printed
 
 
 def _beside(nb, index):
@@ -166,6 +222,13 @@ def _beside(nb, index):
         after.append(cells[i])
         i += 1
     return before + after
+
+
+def _close(number, value):
+    targets = [(number.value, number.tolerance)]
+    if number.percent:
+        targets.append((number.value / 100, number.tolerance / 100))
+    return any(abs(value - v) <= tol + 1e-12 * max(1.0, v) for v, tol in targets)
 
 
 def unsupported_numbers(nb):
@@ -189,19 +252,15 @@ def unsupported_numbers(nb):
             continue
         printed = output_numbers(_beside(nb, index))
         for number in prose_numbers(cell.source):
-            written, approximate = number.text, number.approximate
-            if written in given:
+            if number.text in given or any(_close(number, v) for v in literals):
                 continue
-            targets = [(number.value, number.tolerance)]
-            if number.percent:
-                targets.append((number.value / 100, number.tolerance / 100))
-            if any(abs(v - value) <= tol + 1e-12 * max(1.0, value)
-                   for value, tol in targets for v in literals + printed):
+            if any(_close(number, p.value) and p.words & number.context for p in printed):
                 continue
-            where = cell.source.find(written)
-            context = cell.source[max(0, where - 40):where + len(written) + 20]
-            context = " ".join(context.split())
-            problems.append(f"markdown cell {index}: {'about ' if approximate else ''}"
-                            f"{written} is printed by no code cell beside it, is no literal "
-                            f"of the code and no given number (...{context}...)")
+            near = [p.value for p in printed if _close(number, p.value)]
+            why = (f"printed beside it only on lines that share no word with the prose "
+                   f"({sorted(number.context)[:8]}...)" if near
+                   else "printed by no code cell beside it")
+            problems.append(f"markdown cell {index}: {'about ' if number.approximate else ''}"
+                            f"{number.text} is {why}, and is no literal of the code and no "
+                            f"given number: ...{number.excerpt}...")
     return problems
