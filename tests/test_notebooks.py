@@ -10,6 +10,7 @@ The checker itself is tested here on small notebooks built in the test (fast).
 
 from __future__ import annotations
 
+import copy
 import importlib.util
 import json
 import pathlib
@@ -80,17 +81,34 @@ def test_notebook_ends_with_summary_and_checked_exercises(path):
 
 
 def _plant_stale_number(nb):
-    """Change the first supported decimal number of the prose; return what was planted."""
+    """Change the first computed decimal number of the prose (one no literal of the code
+    gives) by 37 % in place; return it as now written, or None if the prose quotes none."""
+    literals = [abs(v) for v in _checker.code_literals(nb)]
     for cell in nb.cells:
         if cell.cell_type != "markdown":
             continue
         for number in prose_numbers(cell.source):
-            if "." in number.text and number.text in cell.source:
+            if ("." in number.text and number.text in cell.source
+                    and not any(abs(v - number.value) <= number.tolerance for v in literals)):
                 decimals = len(number.text.split(".")[1])
                 stale = f"{number.value * 1.37 + 0.5:.{decimals}f}"
                 cell.source = cell.source.replace(number.text, stale, 1)
                 return stale
     return None
+
+
+def _plant_near_miss(nb):
+    """Add to the summary a sentence with the words of a line its code cell printed and
+    that line's first decimal number off by 37 %; return the number as written."""
+    summary = _sections(nb)["Summary"]
+    cell = next(c for c in nb.cells[summary:] if c.cell_type == "code")
+    text = "".join(o.get("text", "") for o in cell.outputs)
+    line = next(line for line in text.splitlines() if re.search(r"\d\.\d", line))
+    written = re.search(r"\d+\.\d+", line).group()
+    stale = f"{float(written) * 1.37 + 0.5:.{len(written.split('.')[1])}f}"
+    words = " ".join(re.findall(r"[A-Za-z]{3,}", line)[:6])
+    nb.cells[summary].source += f"\n\nIn short, {words}: {stale}."
+    return stale
 
 
 @pytest.mark.slow
@@ -112,12 +130,14 @@ def test_notebook_runs(path):
     assert unsupported_numbers(nb) == [], "the prose states numbers the outputs do not"
 
     # the check can fail: a number changed in the prose, and notebook 06's old claim
-    planted = nbformat.from_dict(json.loads(nbformat.writes(nb)))
-    stale = _plant_stale_number(planted)
-    assert stale is not None, f"{path.name}: no decimal number in the prose to plant"
-    assert any(f" {stale} is" in line for line in unsupported_numbers(planted)), stale
+    for plant in (_plant_stale_number, _plant_near_miss):
+        planted = copy.deepcopy(nb)
+        stale = plant(planted)
+        if stale is not None:  # a notebook may quote no computed decimal in its prose
+            assert any(f" {stale} is" in line for line in unsupported_numbers(planted)), \
+                f"{plant.__name__}: {stale} not caught"
     if path.stem == "06_nnmpc":
-        planted = nbformat.from_dict(json.loads(nbformat.writes(nb)))
+        planted = copy.deepcopy(nb)
         cell = next(c for c in planted.cells if c.cell_type == "markdown"
                     and "lowest setpoint" in c.source)
         cell.source = cell.source.replace("falls below anything in its training data",
