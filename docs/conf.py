@@ -76,7 +76,7 @@ myst_heading_anchors = 3
 # keyed on the code cells: after a change to the package, `rm -rf docs/_build` re-runs
 # them). A cell that raises fails the build; a cell has 300 s, as in tests/test_notebooks.py.
 nb_execution_mode = "cache"
-nb_execution_timeout = 300
+nb_execution_timeout = 900  # per cell: the NNMPC notebook fits its model in one cell (minutes on a loaded 2-core machine)
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True
 nb_merge_streams = True

@@ -21,8 +21,9 @@ import pytest
 
 NOTEBOOK_DIR = pathlib.Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
-#: Per-cell timeout (s); a notebook is meant to run in a few minutes at most.
-CELL_TIMEOUT = 300
+#: Per-cell timeout (s): the NNMPC notebook fits its control model in one cell, which takes
+#: minutes on a loaded 2-core machine (7 min at load 15-23).
+CELL_TIMEOUT = 900
 
 
 def _load_checker():
