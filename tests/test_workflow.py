@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from cstrctl import cli, narx, notebook_pdfs, reports, workflow
-from cstrctl._constants import CONTROLLERS, DEFAULT_METHOD
+from cstrctl._constants import CONTROLLERS, DEFAULT_METHOD, SCENARIOS
 from cstrctl._validate import check_int
 from cstrctl.controllers import LinearMPCConfig, MPCConfig, NMPCConfig, NNMPCConfig, OpenLoop
 from cstrctl.data import IdentificationConfig, IODataset
@@ -497,7 +497,9 @@ _CHANGES = {
     "pi": {"w1": 1.2, "tau_c": 3.0, "anti_windup": "back-calculation", "tracking_time": 5.0,
            "strict": True},
     "scenarios": {"names": ["near-peak", "steps"], "duration": 30.0, "seed": 4,
-                  "mismatch": [{"k2": 0.9}, {"w2": 1.1, "k1": 0.95}], "mismatch_hold": 30.0},
+                  "mismatch": [{"k2": 0.9}, {"w2": 1.1, "k1": 0.95}], "mismatch_hold": 30.0,
+                  "custom": [{"name": "mine", "setpoints": [21.0, 20.5], "hold": 10.0,
+                              "noise_std": 0.01}]},
 }
 #: Two candidates per NARXModel parameter: the first that differs from the preset is used.
 _NARX_CHANGES = {
@@ -659,6 +661,17 @@ def _received(path, rec, result):
                       if not sc.plant_mismatch)]
     if key == "mismatch":
         return [[sc.mismatch for sc in mismatch]]
+    if key == "custom":
+        tables = []
+        for _, _, sc in rec.loops[::len(CONTROLLERS)]:
+            if sc.name in SCENARIOS or sc.plant_mismatch:
+                continue
+            r = np.asarray(sc.reference)
+            setpoints = [float(v) for i, v in enumerate(r) if i == 0 or v != r[i - 1]]
+            tables.append({"name": sc.name, "setpoints": setpoints,
+                           "hold": float(np.sum(r == r[0]) * sc.dt),
+                           "noise_std": sc.noise_std})
+        return [tables]
     if key == "mismatch_hold":
         return [sc.n_samples * sc.dt / 5 for sc in mismatch]
     if key == "duration":

@@ -142,6 +142,7 @@ def _name_keys(message, path, keys):
     named = message
     for key in keys:
         named = named.replace(f"`{key}`", f"`{path}.{key}`")
+        named = named.replace(f"`{key}[", f"`{path}.{key}[")  # an entry: `custom[0].hold`
     return named if named != message else f"[{path}] {message}"
 
 

@@ -47,6 +47,7 @@ from cstrctl.workflow.settings import (
     ScenarioSettings,
     SweepSettings,
     ValidationSettings,
+    _thaw,
 )
 
 __all__ = ["SECTIONS", "ConfigError", "RunConfig", "load_config"]
@@ -124,7 +125,8 @@ SECTIONS = {
     "scenarios": Section(make=ScenarioSettings, keys=dataclass_keys(ScenarioSettings),
                          values=lambda obj: {**{key: getattr(obj, key)
                                                 for key in dataclass_keys(ScenarioSettings)},
-                                             "mismatch": [dict(m) for m in obj.mismatch]}),
+                                             "mismatch": [dict(m) for m in obj.mismatch],
+                                             "custom": [_thaw(c) for c in obj.custom]}),
 }
 
 
@@ -292,7 +294,7 @@ class RunConfig:
 
     def _check_scenario_length(self):
         """A scenario length the closed-loop runner accepts (checked without drawing it),
-        and mismatch scenarios that can be built on this plant."""
+        and mismatch and custom scenarios that can be built on this plant."""
         n = self.scenarios.n_samples(self.data.dt)
         if n is not None:
             try:
@@ -306,6 +308,10 @@ class RunConfig:
         except (TypeError, ValueError) as exc:
             raise ConfigError(str(exc).replace("`mismatch`", "`scenarios.mismatch`")
                               ) from exc
+        try:
+            self.scenarios.custom_scenarios(CSTR(self.plant), self.data.dt)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(str(exc).replace("`custom[", "`scenarios.custom[")) from exc
 
     # ----------------------------------------------------------------- building
     @classmethod

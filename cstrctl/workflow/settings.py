@@ -11,6 +11,7 @@ checks where it has them.
 from __future__ import annotations
 
 import numbers
+import re
 import types
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -19,7 +20,14 @@ from cstrctl._constants import MISMATCH_PARAMETERS, MODEL_PRESETS, SCENARIOS, SW
 from cstrctl._validate import check_finite_positive, check_int
 from cstrctl.controllers import PIController
 from cstrctl.narx import BEST_PARAMS, CONTROL_PARAMS, PAPER_PARAMS, NARXModel
-from cstrctl.scenarios import MISMATCH_SETPOINTS, Scenario, mismatch_label, mismatch_scenario
+from cstrctl.scenarios import (
+    MISMATCH_SETPOINTS,
+    SCENARIO_KEYS,
+    Scenario,
+    mismatch_label,
+    mismatch_scenario,
+)
+from cstrctl.scenarios._record import _resize
 
 __all__ = ["DEFAULT_MISMATCH", "MISMATCH_RUN_HOLD", "NARX_DEFAULTS", "NOISY_TEST_STREAM",
            "SWEEP_MODEL_PARAMS", "Models", "NARXParams", "PISettings",
@@ -323,8 +331,10 @@ class ScenarioSettings:
     Parameters
     ----------
     names : tuple of str, default=all five
-        Scenarios of :func:`cstrctl.simulation.scenario`: ``matlab-demo``, ``steps``,
-        ``disturbance``, ``near-peak``, ``falling-branch``.
+        Scenarios of :func:`cstrctl.scenarios.scenario`: ``matlab-demo``, ``steps``,
+        ``disturbance``, ``near-peak``, ``falling-branch``, placed inside the run's
+        plant's reachable range (:func:`cstrctl.scenarios.map_setpoints`); may be empty
+        when `custom` or `mismatch` gives a scenario.
     duration : float, default=0.0
         Length of every scenario (s); 0 keeps each scenario's own length (a mismatch
         scenario's is then five holds of `mismatch_hold`).
@@ -340,6 +350,18 @@ class ScenarioSettings:
     mismatch_hold : float, default=100.0
         Hold of each of the five setpoints of a mismatch scenario (s) when `duration`
         is 0; with a `duration`, each hold is a fifth of it.
+    custom : tuple of mapping, default=()
+        The run's own scenarios (TOML ``[[scenarios.custom]]``), each a table of
+        :meth:`cstrctl.scenarios.Scenario.from_dict` (keys of
+        :data:`cstrctl.scenarios.SCENARIO_KEYS`: ``name`` and ``setpoints`` required,
+        ``hold`` in s, ``x0``, ``u_prev``, ``noise_std``, ``seed``, ``cb1_steps``,
+        ``w2_steps``, ``plant_mismatch``, ``bad_samples``, ``bad_sample_rate``,
+        ``bad_value``, ``description``), run by every controller after the named ones;
+        setpoints in mol/l as given, the seed `seed` unless the table sets one, cut or
+        extended to `duration` when it is set. Names must differ from each other, from
+        the presets and from the mismatch scenarios. Checked here except the start
+        (which needs the plant: :meth:`custom_scenarios`). Stored as tuples of
+        ``(key, value)`` pairs.
     """
 
     names: tuple = SCENARIOS
@@ -347,11 +369,11 @@ class ScenarioSettings:
     seed: int = 0
     mismatch: tuple = DEFAULT_MISMATCH
     mismatch_hold: float = MISMATCH_RUN_HOLD
+    custom: tuple = ()
 
     def __post_init__(self):
-        if not isinstance(self.names, tuple) or not self.names:
-            raise ValueError(f"`names` must be a non-empty list of {SCENARIOS}; got "
-                             f"{self.names!r}.")
+        if not isinstance(self.names, tuple):
+            raise ValueError(f"`names` must be a list of {SCENARIOS}; got {self.names!r}.")
         for name in self.names:
             if name not in SCENARIOS:
                 raise ValueError(f"`names` must be one of {SCENARIOS}; got {name!r}.")
@@ -362,6 +384,11 @@ class ScenarioSettings:
         check_int("seed", self.seed, minimum=0)
         check_finite_positive("mismatch_hold", self.mismatch_hold)
         object.__setattr__(self, "mismatch", _check_mismatch_cases(self.mismatch))
+        taken = {*SCENARIOS, *(f"mismatch {mismatch_label(m)}" for m in self.mismatch)}
+        object.__setattr__(self, "custom", _check_custom(self.custom, taken))
+        if not (self.names or self.mismatch or self.custom):
+            raise ValueError("`names`, `mismatch` and `custom` are all empty: the run needs "
+                             "at least one scenario.")
 
     def n_samples(self, dt):
         """Samples of every scenario at sample time `dt` (s), or None for their own.
@@ -422,6 +449,99 @@ class ScenarioSettings:
                                  f"valid scenario: {exc}") from exc
             out[sc.name] = sc
         return out
+
+
+    def custom_scenarios(self, plant, dt):
+        """The run's own scenarios (`custom`), in order, by name.
+
+        Parameters
+        ----------
+        plant : CSTR
+            The nominal plant; a table's start at rest is computed on it (with the
+            table's ``plant_mismatch``).
+        dt : float
+            Sample time (s).
+
+        Returns
+        -------
+        dict
+            ``{name: Scenario}``.
+
+        Raises
+        ------
+        ValueError, TypeError
+            Naming ``custom[i].key``, if a table gives no valid scenario on this plant.
+        """
+        out, n = {}, self.n_samples(dt)
+        for i, pairs in enumerate(self.custom):
+            table = _thaw(pairs)
+            with _naming(i, table):
+                sc = Scenario.from_dict(table, plant=plant, dt=dt, seed=self.seed)
+                if n is not None:
+                    sc = sc.with_changes(n_samples=n, reference=_resize(sc.reference, n))
+            out[sc.name] = sc
+        return out
+
+
+class _naming:
+    """Re-raise a scenario table's error with its keys written ``custom[i].key``."""
+
+    def __init__(self, index, table):
+        self.index, self.keys = index, {*SCENARIO_KEYS, *table}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, traceback):
+        if exc is None or not isinstance(exc, TypeError | ValueError):
+            return False
+        names = "|".join(re.escape(key) for key in sorted(self.keys, key=len, reverse=True))
+        message = re.sub(rf"`({names})(?=[`\[. ])", rf"`custom[{self.index}].\1", str(exc))
+        if message == str(exc):
+            message = f"`custom[{self.index}]`: {message}"
+        raise type(exc)(message) from exc
+
+
+def _freeze(value):
+    """A TOML value as a hashable one: lists as tuples, tables as sorted pairs."""
+    if isinstance(value, Mapping):
+        return tuple(sorted((k, _freeze(v)) for k, v in value.items()))
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(pairs):
+    """A stored scenario table as the mapping :meth:`Scenario.from_dict` takes."""
+    table = dict(pairs)
+    if "plant_mismatch" in table:
+        table["plant_mismatch"] = dict(table["plant_mismatch"])
+    return table
+
+
+def _check_custom(tables, taken):
+    """The `custom` tables, checked (all but the start) and frozen."""
+    if not isinstance(tables, tuple):
+        raise TypeError(f"`custom` must be a list of scenario tables; got "
+                        f"{type(tables).__name__}.")
+    out, names = [], set()
+    for i, table in enumerate(tables):
+        if isinstance(table, tuple):   # stored pairs (a copy of a built setting)
+            table = _thaw(table)
+        if not isinstance(table, Mapping):
+            raise TypeError(f"`custom[{i}]` must be a table of {', '.join(SCENARIO_KEYS)} "
+                            f"([[scenarios.custom]]); got {type(table).__name__}.")
+        with _naming(i, table):
+            # every key but the start, which needs the plant: a provisional x0
+            Scenario.from_dict({"x0": (1.0, 1.0), **table})
+        name = table["name"]
+        if name in taken or name in names:
+            other = "a preset or mismatch scenario" if name in taken else "another one"
+            raise ValueError(f"`custom[{i}].name` = {name!r} is already the name of {other}; "
+                             f"give it another.")
+        names.add(name)
+        out.append(tuple((key, _freeze(value)) for key, value in table.items()))
+    return tuple(out)
 
 
 def _check_mismatch_cases(cases):

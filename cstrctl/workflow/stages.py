@@ -20,7 +20,7 @@ from cstrctl._constants import CONTROLLERS
 from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, OpenLoop, PIController
 from cstrctl.data import concatenate_records, generate_identification_data
 from cstrctl.narx import hidden_size_sweep
-from cstrctl.plant import CSTR, CSTRParams, SteadyStateMap
+from cstrctl.plant import CSTR, SteadyStateMap
 from cstrctl.simulation import run_closed_loop, scenario
 from cstrctl.validation import validate_model
 from cstrctl.workflow.settings import NOISY_TEST_STREAM
@@ -51,7 +51,8 @@ class _Progress:
 
 
 def _n_units(config):
-    n_scenarios = len(config.scenarios.names) + len(config.scenarios.mismatch)
+    s = config.scenarios
+    n_scenarios = len(s.names) + len(s.mismatch) + len(s.custom)
     return 1 + 4 + 1 + n_scenarios * len(CONTROLLERS) + 1
 
 
@@ -222,19 +223,21 @@ def make_controllers(config, plant, models):
 
 def make_scenarios(config, plant):
     """The configured scenarios, with the run's seed, sample time, plant and duration,
-    then the mismatch scenarios (:meth:`ScenarioSettings.mismatch_scenarios`).
+    then the mismatch scenarios (:meth:`ScenarioSettings.mismatch_scenarios`) and the
+    run's own (:meth:`ScenarioSettings.custom_scenarios`).
 
     Parameters
     ----------
     config : RunConfig
     plant : CSTR
-        The plant; scenarios other than ``matlab-demo`` start at rest on it when it is
-        not the default plant.
+        The plant; the named scenarios are placed inside its reachable range
+        (:func:`cstrctl.scenarios.scenario` with ``plant``).
 
     Returns
     -------
     dict
-        ``{name: Scenario}``: the named scenarios, then ``"mismatch <label>"`` ones.
+        ``{name: Scenario}``: the named scenarios, the ``"mismatch <label>"`` ones, then
+        the custom ones.
     """
     out = {}
     dt = config.data.dt
@@ -243,12 +246,9 @@ def make_scenarios(config, plant):
         changes = {"seed": config.scenarios.seed, "dt": dt}
         if n_samples is not None:
             changes["n_samples"] = n_samples
-        sc = scenario(name, **changes)
-        if config.plant != CSTRParams() and name != "matlab-demo":
-            # start at rest on this plant: the steady state of the input applied before
-            sc = sc.with_changes(x0=tuple(plant.steady_states(sc.u_prev)[0].x))
-        out[name] = sc
+        out[name] = scenario(name, plant=plant, **changes)
     out.update(config.scenarios.mismatch_scenarios(plant, dt))
+    out.update(config.scenarios.custom_scenarios(plant, dt))
     return out
 
 
