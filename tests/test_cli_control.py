@@ -46,7 +46,6 @@ def test_bench_writes_json(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("argv", [
-    ["control", "--scenario", "nope"],
     ["control", "--controller", "pid"],
     ["bench", "--controllers", "pid"],
 ])
@@ -255,6 +254,47 @@ def test_control_and_bench_take_the_runs_config_and_quick(command, tmp_path, cap
         else:
             (name, metrics), = json.loads(path.read_text())["metrics"]["steps"].items()
             assert label in name and metrics["segments"][-1]["stop"] == n_samples
+
+
+@pytest.mark.parametrize("argv", [["control", "--scenario", "nope"],
+                                  ["bench", "--scenarios", "steps", "nope"]])
+def test_unknown_scenarios_stop_with_the_known_ones(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "invalid choice 'nope'" in err and "'steps'" in err and "'mismatch k1 x1.1'" in err
+
+
+_CUSTOM = """
+[[scenarios.custom]]
+name = "my steps"
+setpoints = [21.0, 20.5, 21.2]
+hold = [10.0, 10.0, 20.0]
+noise_std = 0.01
+
+[[scenarios.custom]]
+name = "lost samples"
+setpoints = [20.8]
+hold = 30.0
+bad_samples = [20, 21, 22]
+"""
+
+
+def test_control_and_bench_run_the_configs_own_scenarios(tmp_path, capsys):
+    toml = tmp_path / "run.toml"
+    toml.write_text(_CUSTOM)
+    path = tmp_path / "loop.npz"
+    assert main(["control", "--config", str(toml), "--scenario", "my steps", "--controller",
+                 "pi", "--save", str(path)]) == 0, capsys.readouterr().err
+    result = ClosedLoopResult.load(path)
+    assert result.y.shape[0] == 200
+    assert list(dict.fromkeys(result.r)) == [21.0, 20.5, 21.2]
+    json_path = tmp_path / "bench.json"
+    assert main(["bench", "--config", str(toml), "--scenarios", "lost samples", "steps",
+                 "--controllers", "pi", "--json", str(json_path)]) == 0
+    metrics = json.loads(json_path.read_text())["metrics"]
+    assert list(metrics) == ["steps", "lost samples"]
+    (entry,) = metrics["lost samples"].values()
+    assert entry["n_bad_samples"] == 3
 
 
 def test_control_with_a_bad_config_stops_with_its_key(tmp_path, capsys):

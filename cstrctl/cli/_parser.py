@@ -131,7 +131,9 @@ def _add_control(subparsers):
     p = subparsers.add_parser("control", help="one controller on one closed-loop scenario, "
                                               "set up as `cstrctl run` does; prints the "
                                               "metrics")
-    p.add_argument("--scenario", default="steps", choices=SCENARIOS, help="scenario (steps)")
+    p.add_argument("--scenario", default="steps",
+                   help=f"scenario: {', '.join(SCENARIOS)}, or a [[scenarios.custom]] or "
+                        f"mismatch scenario of --config (steps)")
     p.add_argument("--controller", default=CONTROLLERS[0], choices=CONTROLLERS,
                    help=f"controller ({CONTROLLERS[0]})")
     _add_model_option(p)
@@ -146,8 +148,9 @@ def _add_bench(subparsers):
     p = subparsers.add_parser(
         "bench", help="every controller (and every MPC method): per-step solve time and "
                       "closed-loop metrics")
-    p.add_argument("--scenarios", nargs="+", default=["steps"], choices=SCENARIOS,
-                   help="scenarios (steps)")
+    p.add_argument("--scenarios", nargs="+", default=["steps"],
+                   help=f"scenarios: {', '.join(SCENARIOS)}, or [[scenarios.custom]] or "
+                        f"mismatch scenarios of --config (steps)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS),
                    choices=CONTROLLERS, help="controllers (all)")
     _add_model_option(p)

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import sys
 
+from cstrctl._constants import SCENARIOS
 from cstrctl.narx import NARXModel
 from cstrctl.plant import CSTR
+from cstrctl.scenarios import mismatch_label
 from cstrctl.workflow import fit_model, load_config, make_controllers, make_record, model_records
 
-__all__ = ["controllers", "nnmpc_models", "run_setup"]
+__all__ = ["controllers", "nnmpc_models", "run_setup", "select_scenarios"]
 
 
 def nnmpc_models(config, path):
@@ -86,3 +88,39 @@ def run_setup(args):
     if args.quick:
         config = config.quick()
     return config, CSTR(config.plant)
+
+
+def select_scenarios(config, names, option):
+    """The configuration with only the scenarios `names`: presets, the config's own
+    ``[[scenarios.custom]]`` tables and its mismatch scenarios, by name.
+
+    Parameters
+    ----------
+    config : RunConfig
+        The run's configuration.
+    names : sequence of str
+        Scenario names, in order.
+    option : str
+        The command-line option that gave them (for the error).
+
+    Returns
+    -------
+    RunConfig
+
+    Raises
+    ------
+    ValueError
+        Naming `option`, if a name is none of the config's scenarios.
+    """
+    s = config.scenarios
+    custom = {dict(table)["name"]: dict(table) for table in s.custom}
+    mismatch = {f"mismatch {mismatch_label(m)}": dict(m) for m in s.mismatch}
+    known = [*SCENARIOS, *custom, *mismatch]
+    for name in names:
+        if name not in known:
+            raise ValueError(f"`{option}`: invalid choice {name!r} (choose from "
+                             f"{', '.join(map(repr, known))}).")
+    return config.replace(scenarios={
+        "names": tuple(n for n in names if n in SCENARIOS),
+        "custom": [custom[n] for n in names if n in custom],
+        "mismatch": [mismatch[n] for n in names if n in mismatch]})

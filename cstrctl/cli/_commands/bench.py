@@ -6,7 +6,12 @@ import json
 import sys
 
 from cstrctl._constants import METHODS
-from cstrctl.cli._commands._setup import controllers, nnmpc_models, run_setup
+from cstrctl.cli._commands._setup import (
+    controllers,
+    nnmpc_models,
+    run_setup,
+    select_scenarios,
+)
 from cstrctl.simulation import run_closed_loop
 from cstrctl.workflow import make_scenarios, run_metadata
 
@@ -32,7 +37,7 @@ def main(args):
         0.
     """
     config, plant = run_setup(args)
-    config = config.replace(scenarios={"names": tuple(dict.fromkeys(args.scenarios))})
+    config = select_scenarios(config, list(dict.fromkeys(args.scenarios)), "--scenarios")
     progress = sys.stderr.isatty()
     models = nnmpc_models(config, args.model) if "nnmpc" in args.controllers else {}
     factories = {}

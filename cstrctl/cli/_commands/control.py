@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
-from cstrctl.cli._commands._setup import controllers, nnmpc_models, run_setup
+from cstrctl.cli._commands._setup import (
+    controllers,
+    nnmpc_models,
+    run_setup,
+    select_scenarios,
+)
 from cstrctl.simulation import run_closed_loop
 from cstrctl.workflow import make_scenarios
 
@@ -23,9 +28,8 @@ def main(args):
         0.
     """
     config, plant = run_setup(args)
-    scenarios = {"names": (args.scenario,)}
-    if args.seed is not None:
-        scenarios["seed"] = args.seed
+    config = select_scenarios(config, [args.scenario], "--scenario")
+    scenarios = {} if args.seed is None else {"seed": args.seed}
     methods = {} if args.method is None else {"nnmpc": {"method": args.method},
                                               "nmpc": {"method": args.method}}
     config = config.replace(scenarios=scenarios, **methods)
