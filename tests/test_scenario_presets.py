@@ -194,3 +194,15 @@ def test_mismatch_setpoints_move_with_the_nominal_plant(params):
 def test_mapping_errors(call, error, match):
     with pytest.raises(error, match=match):
         call()
+
+
+def test_the_readme_quotes_the_example_plants_presets():
+    readme = CSTRParams(Cb1=26.0, k1=1.2, w2=0.12)
+    steps = scenario("steps", plant=readme)
+    assert [round(v, 2) for v in dict.fromkeys(steps.reference)] == \
+        [21.87, 19.86, 21.39, 18.84, 21.9, 20.37]
+    assert (round(steps.x0[1], 2), round(steps.u_prev, 3)) == (21.87, 1.048)
+    near = scenario("near-peak", plant=readme).reference
+    assert (round(near[0], 2), round(near[-1], 2)) == (21.59, 22.0)
+    peak = CSTR(readme).peak()
+    assert (round(peak.Cb, 2), round(peak.w1, 2)) == (22.07, 1.46)

@@ -5,6 +5,9 @@ at rest is a steady state of the simulated plant; the run's seed, sample time an
 duration reach the tables as they reach the presets.
 """
 
+import pathlib
+import re
+
 import numpy as np
 import pytest
 
@@ -12,26 +15,11 @@ from cstrctl.plant import CSTR, CSTRParams
 from cstrctl.scenarios import SCENARIO_KEYS, Scenario
 from cstrctl.workflow import ConfigError, RunConfig, load_config, stages
 
+ROOT = pathlib.Path(__file__).resolve().parent.parent
 #: The README's example of a run's own scenarios (README, "Your own plant parameters").
-README_TOML = """
-[plant]
-Cb1 = 26.0
-
-[[scenarios.custom]]
-name = "ramp down"            # shown in tables and legends
-setpoints = [21.5, 21.0, 20.5, 20.0]   # mol/l, in order
-hold = 40.0                   # s per setpoint (or one per setpoint)
-noise_std = 0.01              # mol/l on the measured Cb
-
-[[scenarios.custom]]
-name = "feed drop, lost samples"
-setpoints = [21.0]
-hold = 120.0
-cb1_steps = [[30.0, 25.0]]    # (time s, new Cb1 mol/l)
-w2_steps = [[60.0, 0.11]]     # (time s, new w2 l/s)
-plant_mismatch = {k1 = 1.05}  # the simulated plant's k1 is 5 % higher
-bad_samples = [100, 101, 102] # lost measurements (read as NaN)
-"""
+README_TOML = next(block for block in re.findall(r"```toml\n(.*?)```",
+                                                 (ROOT / "README.md").read_text(), re.S)
+                   if "[[scenarios.custom]]" in block)
 
 
 def _rest(plant, x0, u):
@@ -82,7 +70,7 @@ def test_every_field_reaches_the_scenario():
 
 def test_readme_example_runs_as_written(tmp_path):
     path = tmp_path / "run.toml"
-    path.write_text(README_TOML)
+    path.write_text("[plant]\nCb1 = 26.0\n" + README_TOML)
     config = load_config(path)
     assert RunConfig.from_dict(config.to_dict()) == config
     plant = CSTR(config.plant)
