@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from cstrctl._constants import SCENARIOS
+from cstrctl.controllers import IdealNMPC, NMPCConfig
 from cstrctl.excitation import random_staircase
 from cstrctl.plant import CSTR, CSTRParams
 from cstrctl.scenarios import (
@@ -19,6 +20,7 @@ from cstrctl.scenarios import (
     reachable_range,
     scenario,
 )
+from cstrctl.simulation import run_closed_loop
 
 NOMINAL = CSTR()
 #: Plants other than the default: README's example, two parameter sets, tighter bounds.
@@ -206,3 +208,33 @@ def test_the_readme_quotes_the_example_plants_presets():
     assert (round(near[0], 2), round(near[-1], 2)) == (21.59, 22.0)
     peak = CSTR(readme).peak()
     assert (round(peak.Cb, 2), round(peak.w1, 2)) == (22.07, 1.46)
+
+
+# ------------------------------------------------------------ closed loop on the plant
+#: Parameter sets of the closed-loop checks (README's own plant and two others).
+LOOP_PLANTS = {name: PLANTS[name] for name in ("readme", "p2", "p3")}
+
+
+@pytest.mark.parametrize("params", LOOP_PLANTS.values(), ids=LOOP_PLANTS)
+@pytest.mark.parametrize("name", ["steps", "near-peak", "disturbance", "falling-branch"])
+def test_the_ideal_nmpc_settles_every_segment_of_the_plants_presets(params, name):
+    """A controller that knows the plant holds every setpoint: the presets fit it."""
+    plant = CSTR(params)
+    result = run_closed_loop(plant, IdealNMPC(plant, NMPCConfig()), scenario(name, plant=params))
+    m = result.metrics()
+    assert m.n_unreachable == 0 and m.n_failed == 0
+    if name in ("steps", "near-peak"):
+        assert m.n_unsettled_reachable == 0 and m.max_abs_offset_reachable < 0.01
+    elif name == "falling-branch":
+        # 30-s holds against the slow level (time constant ~10 sqrt(h) = 155 s at h = 240):
+        # the default plant itself ends its segments 0.0099 away; here up to 0.018
+        assert m.max_abs_offset_reachable < 0.03
+
+
+def test_the_literal_presets_do_not_fit_a_plant_with_a_lower_peak():
+    """Why the presets move: p2 peaks at 21.11, below every literal near-peak setpoint."""
+    params = PLANTS["p2"]
+    literal = scenario("near-peak").with_changes(
+        x0=tuple(CSTR(params).steady_states(scenario("near-peak").u_prev)[0].x))
+    assert not literal.reachable(CSTR(params)).any()
+    assert scenario("near-peak", plant=params).reachable(CSTR(params)).all()
