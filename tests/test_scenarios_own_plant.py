@@ -45,8 +45,9 @@ MISSES = {
                              "default plant give x5.4 too: the NNMPC near the peak",
     ("p2", "steps"): "46.77 / 45.81 = +2.1 %, 2 failed",
     ("p2", "near-peak"): "5.67 / 0.44 (x13), 41 failed (input dropped to 0 near the peak)",
-    ("p3", "steps"): "148.5 / 60.0 (x2.5), 0 failed: this plant's control model is poor "
-                     "(25-step NRMSE 0.14, free run 4.5 on the test record)",
+    ("p3", "steps"): "148.5 / 60.0 (x2.5), 0 failed; lost on the steps down (to 19.28: "
+                     "69.7 vs 24.4, to 20.84: 41.2 vs 9.2); the literal presets gave "
+                     "41.5 / 39.2 with 1 failed",
     ("p3", "near-peak"): "49.2 / 0.51 (x97), 6 failed",
 }
 CASES = [pytest.param(plant, name, id=f"{plant}-{name}",
