@@ -1,9 +1,9 @@
 """The named scenarios of docs/design.md section 3, placed inside the plant's reachable range.
 
 The presets are written for the default plant (MATLAB's parameters). For another plant
-:func:`map_setpoints` moves every setpoint to the same fraction of that plant's reachable
-range of the same steady-state branch, and the starting inputs with them (see
-:func:`scenario`, Notes), so the default plant keeps the literal values bit for bit.
+:func:`map_setpoints` moves every setpoint to the same fraction of the same steady-state
+branch of that plant, inside its reachable range, and the starting inputs with them
+(see :func:`scenario`, Notes); the default plant keeps the literal values bit for bit.
 """
 
 from __future__ import annotations
@@ -232,19 +232,21 @@ def scenario(name, /, *, plant=None, **changes) -> Scenario:
 
     Notes
     -----
-    A setpoint keeps its fraction of the reachable range of its branch
-    (:func:`map_setpoints`): the rising branch ``[Cb_ss(u_min), peak]`` for every preset
-    but ``falling-branch``, whose setpoints use ``[Cb_ss(u_max), peak]``. Why the
-    concentration range and not the same inputs ``w1``: the peak moves in ``w1`` as well
-    as in ``Cb`` (README's plant: 21.67 at 1.43 -> 22.07 at 1.46), and a fixed ``w1``
-    puts ``near-peak``'s last setpoint twice as far below the new peak (or past it, on a
-    plant whose peak lies below ``w1 = 1.16``); the fraction of the range keeps each
-    setpoint on its branch and reachable for every plant and input bounds, at the same
-    share of the distance to the peak, and MATLAB's demo as far above it. A start at rest
-    moves with its concentration: ``steps`` starts at the input holding the mapped
-    ``Cb_ss(1)``, ``falling-branch`` at the falling-branch input holding the mapped
-    ``Cb_ss(3)``, ``disturbance`` and ``near-peak`` at rest at their first setpoint. The
-    disturbance steps are the same factors of the plant's own ``Cb1`` and ``w2``.
+    A setpoint keeps its fraction of its steady-state branch (:func:`map_setpoints`):
+    the rising branch ``[Cb_ss(0), peak]`` for every preset but ``falling-branch``, whose
+    setpoints use ``[Cb_ss(u_max), peak]``; one that the input bounds put out of reach is
+    moved just inside :func:`reachable_range`. Why the concentration and not the same
+    inputs ``w1``: the peak moves in ``w1`` as well as in ``Cb`` (README's plant: 21.67
+    at 1.43 -> 22.07 at 1.46), and a fixed ``w1`` puts ``near-peak``'s last setpoint
+    twice as far below the new peak (or past it, on a plant whose peak lies below
+    ``w1 = 1.16``). The fraction of the branch keeps each setpoint on its branch at
+    nearly the same steady-state gain and share of the peak's input (README's plant:
+    the gain at the mapped 21.5 is 1.00 against 0.95, ``w1`` 0.73 of the peak's against
+    0.71), and MATLAB's demo as far above the peak. A start at rest moves with its
+    concentration: ``steps`` starts at the input holding the mapped ``Cb_ss(1)``,
+    ``falling-branch`` at the falling-branch input holding the mapped ``Cb_ss(3)``,
+    ``disturbance`` and ``near-peak`` at rest at their first setpoint. The disturbance
+    steps are the same factors of the plant's own ``Cb1`` and ``w2``.
 
     Examples
     --------
