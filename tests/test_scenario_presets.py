@@ -238,3 +238,13 @@ def test_the_literal_presets_do_not_fit_a_plant_with_a_lower_peak():
         x0=tuple(CSTR(params).steady_states(scenario("near-peak").u_prev)[0].x))
     assert not literal.reachable(CSTR(params)).any()
     assert scenario("near-peak", plant=params).reachable(CSTR(params)).all()
+
+
+def test_the_readme_quotes_the_fixed_input_alternative():
+    """README: a fixed w1 would put near-peak's last setpoint 0.093 below the new peak."""
+    readme = CSTR(CSTRParams(Cb1=26.0, k1=1.2, w2=0.12))
+    w1 = NOMINAL.inputs_for_concentration(21.6)[0]
+    assert round(NOMINAL.peak().Cb - 21.6, 3) == 0.066 and round(w1, 2) == 1.16
+    assert round(readme.peak().Cb - readme.steady_states(w1)[0].Cb, 3) == 0.093
+    moved = scenario("near-peak", plant=readme.params).reference[-1]
+    assert readme.peak().Cb - moved == pytest.approx(0.066 * 22.067 / 21.666, abs=2e-3)

@@ -239,10 +239,11 @@ def scenario(name, /, *, plant=None, **changes) -> Scenario:
     inputs ``w1``: the peak moves in ``w1`` as well as in ``Cb`` (README's plant: 21.67
     at 1.43 -> 22.07 at 1.46), and a fixed ``w1`` puts ``near-peak``'s last setpoint
     1.4 times as far below the new peak (0.093 instead of 0.066), or past it on a plant
-    whose peak lies below ``w1 = 1.16``. The fraction of the branch keeps each setpoint on its branch at
-    nearly the same steady-state gain and share of the peak's input (README's plant:
-    the gain at the mapped 21.5 is 1.00 against 0.95, ``w1`` 0.73 of the peak's against
-    0.71), and MATLAB's demo as far above the peak. A start at rest moves with its
+    whose peak lies below ``w1 = 1.16``. The fraction of the branch keeps each setpoint
+    on its branch at nearly the same steady-state gain and share of the peak's input
+    (README's plant: the gain at the mapped 21.5 is 1.00 against 0.95, ``w1`` 0.73 of
+    the peak's against 0.71), and MATLAB's demo as far above the peak. A start at rest
+    moves with its
     concentration: ``steps`` starts at the input holding the mapped ``Cb_ss(1)``,
     ``falling-branch`` at the falling-branch input holding the mapped ``Cb_ss(3)``,
     ``disturbance`` and ``near-peak`` at rest at their first setpoint. The disturbance
