@@ -1,7 +1,7 @@
 """The NNMPC against the ideal NMPC on your own plant (slow: one control model per plant).
 
 README's own-plant example (``[plant] Cb1 = 26.0, k1 = 1.2, w2 = 0.12`` with its MPC,
-model and data settings) and two other parameter sets with the same settings: the run's
+model and data settings) and three other parameter sets with the same settings: the run's
 control model is fitted as ``cstrctl run`` fits it, and the NNMPC and the ideal NMPC run
 the named scenarios the example runs (``steps``, ``near-peak``), placed inside each
 plant's reachable range. Target (issue 12, item 5): the NNMPC within 2 % of the ideal's
@@ -25,10 +25,11 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 #: README's own-plant example, as the README writes it.
 README_TABLE = next(tomllib.loads(block) for block in re.findall(
     r"```toml\n(.*?)```", (ROOT / "README.md").read_text(), re.S) if "Cb1 = 26.0" in block)
-#: The plants: README's and two other parameter sets (every other setting README's).
+#: The plants: README's and three other parameter sets (every other setting README's).
 PLANTS = {"readme": README_TABLE["plant"],
           "p2": {"Cb1": 24.0, "k1": 0.9, "w2": 0.09},
-          "p3": {"Cb1": 25.5, "k2": 1.1, "Cb2": 0.2}}
+          "p3": {"Cb1": 25.5, "k2": 1.1, "Cb2": 0.2},
+          "p4": {"Cb1": 25.4, "k1": 1.1, "w2": 0.11}}
 #: Relative IAE allowed over the ideal NMPC.
 TOLERANCE = 0.02
 
@@ -49,6 +50,7 @@ MISSES = {
                      "69.7 vs 24.4, to 20.84: 41.2 vs 9.2); the literal presets gave "
                      "41.5 / 39.2 with 1 failed",
     ("p3", "near-peak"): "49.2 / 0.51 (x97), 6 failed",
+    ("p4", "near-peak"): "1.260 / 0.446 (x2.8), 0 failed",
 }
 CASES = [pytest.param(plant, name, id=f"{plant}-{name}",
                       marks=[_miss(MISSES[plant, name])] if (plant, name) in MISSES else [])
