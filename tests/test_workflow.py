@@ -567,6 +567,8 @@ class _Recorder:
                 return name
             return make
 
+        # the stand-ins record in this process, in the order of the tasks
+        monkeypatch.setattr(stages, "N_WORKERS", 1)
         monkeypatch.setattr(stages, "generate_identification_data", record)
         monkeypatch.setattr(narx.NARXModel, "fit", fit)
         monkeypatch.setattr(narx.NARXModel, "score_record",

@@ -10,27 +10,33 @@ sweep, the validation, and every controller (:func:`make_controllers`) on every 
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
+from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from cstrctl._constants import CONTROLLERS
 from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, OpenLoop, PIController
 from cstrctl.data import concatenate_records, generate_identification_data
-from cstrctl.narx import hidden_size_sweep
+from cstrctl.narx import SweepResult, hidden_size_sweep
 from cstrctl.plant import CSTR, CSTRParams, SteadyStateMap
 from cstrctl.simulation import run_closed_loop, scenario
 from cstrctl.validation import validate_model
 from cstrctl.workflow.settings import NOISY_TEST_STREAM
 
-__all__ = ["STAGES", "control_records", "fit_model", "make_controllers", "make_record",
-           "make_scenarios", "model_records", "noisy_test_record", "run_sweep",
+__all__ = ["N_WORKERS", "STAGES", "control_records", "fit_model", "make_controllers",
+           "make_record", "make_scenarios", "model_records", "noisy_test_record", "run_sweep",
            "stage_closed_loop", "stage_data", "stage_identification", "stage_validation"]
 
 #: The stages of a run, in order (the report is written after them).
 STAGES = ("stage_data", "stage_identification", "stage_validation", "stage_closed_loop")
+
+#: Worker processes of the identification and closed-loop stages (joblib's loky, one BLAS
+#: thread each); 1 runs their tasks in this process, one after the other.
+N_WORKERS = 2
 
 
 class _Progress:
@@ -120,7 +126,10 @@ def control_records(config, data):
     validation : IODataset
         Another long-hold record, a fifth as long, with the next seed.
     """
-    long_hold = config.control_data
+    return _control_records(config.control_data, data)
+
+
+def _control_records(long_hold, data):
     train = [data, generate_identification_data(long_hold)]
     validation = generate_identification_data(dataclasses.replace(
         long_hold, n_samples=long_hold.n_samples // 5, seed=long_hold.seed + 1))
@@ -183,10 +192,29 @@ def run_sweep(config, train, validation):
     -------
     SweepResult
     """
+    return _sweep_result(config, _map(_sweep_tasks(config, train, validation), 1))
+
+
+def _sweep_tasks(config, train, validation):
+    """One task per grid point of the sweep (lag orders, then hidden sizes)."""
     s = config.sweep
-    return _quiet(hidden_size_sweep, train, validation, hidden_sizes=s.hidden_sizes,
-                  lag_orders=s.lag_orders, k=s.k, criterion=s.criterion,
-                  random_state=s.random_state, **s.model.params)
+    return [(_sweep_point, (train, validation, lags, hidden, s.k, s.criterion,
+                            s.random_state, dict(s.model.params)))
+            for lags in s.lag_orders for hidden in s.hidden_sizes]
+
+
+def _sweep_point(train, validation, lags, hidden, k, criterion, random_state, params):
+    """The sweep's row of one lag order and hidden size."""
+    return _quiet(hidden_size_sweep, train, validation, hidden_sizes=(hidden,),
+                  lag_orders=(lags,), k=k, criterion=criterion, random_state=random_state,
+                  **params).rows[0]
+
+
+def _sweep_result(config, rows):
+    """The rows of the grid points, as :func:`hidden_size_sweep` returns them together."""
+    s = config.sweep
+    return SweepResult(rows=tuple(rows), criterion=s.criterion,
+                       model_params=dict(s.model.params))
 
 
 def make_controllers(config, plant, models):
@@ -204,20 +232,40 @@ def make_controllers(config, plant, models):
     Returns
     -------
     dict
-        ``{controller: factory}`` for every name of :data:`cstrctl._constants.CONTROLLERS`.
+        ``{controller: factory}`` for every name of :data:`cstrctl._constants.CONTROLLERS`;
+        each factory is a picklable callable (it holds the controller's settings, not the
+        run's configuration), so a worker process can build the controller.
     """
     dt, p = config.data.dt, config.plant
+    settings = {"nnmpc": config.nnmpc, "lmpc": config.lmpc, "pi": config.pi.kwargs(),
+                "nmpc": config.nmpc, "open-loop": (p.u_min, p.u_max)}
+    return {name: _ControllerFactory(name, plant, dt, settings[name], models,
+                                     config.models.nnmpc)
+            for name in CONTROLLERS}
 
-    def nnmpc():
-        return NNMPC(models[config.models.nnmpc], config.nnmpc)
 
-    return {
-        "nnmpc": nnmpc,
-        "lmpc": lambda: LinearMPC(plant, config.lmpc),
-        "pi": lambda: PIController.simc(plant, dt=dt, **config.pi.kwargs()),
-        "nmpc": lambda: IdealNMPC(plant, config.nmpc),
-        "open-loop": lambda: OpenLoop(dt=dt, u_min=p.u_min, u_max=p.u_max),
-    }
+@dataclasses.dataclass(frozen=True, eq=False)
+class _ControllerFactory:
+    """A fresh controller of one name each call (see :func:`make_controllers`)."""
+
+    name: str
+    plant: CSTR
+    dt: float
+    settings: object
+    models: dict
+    nnmpc_model: str
+
+    def __call__(self):
+        if self.name == "nnmpc":
+            return NNMPC(self.models[self.nnmpc_model], self.settings)
+        if self.name == "lmpc":
+            return LinearMPC(self.plant, self.settings)
+        if self.name == "pi":
+            return PIController.simc(self.plant, dt=self.dt, **self.settings)
+        if self.name == "nmpc":
+            return IdealNMPC(self.plant, self.settings)
+        u_min, u_max = self.settings
+        return OpenLoop(dt=self.dt, u_min=u_min, u_max=u_max)
 
 
 def make_scenarios(config, plant):
@@ -278,6 +326,10 @@ def stage_data(result, progress):
 def stage_identification(result, progress):
     """Fit the paper's network, sweep the hidden size, fit the best and the control model.
 
+    The fits are independent: they run as tasks on :data:`N_WORKERS` worker processes
+    (the longest first), each with the seed of its configuration, so the models are the
+    ones fitted one after the other.
+
     Parameters
     ----------
     result : RunResult
@@ -286,20 +338,68 @@ def stage_identification(result, progress):
         The run's progress bar.
     """
     c = result.config
-    progress.stage("NARX: paper network")
-    result.models["paper"] = fit_model(c, "paper", result.train)
-    progress.advance()
-    progress.stage("NARX: hidden-size sweep")
-    result.sweep = run_sweep(c, result.train, result.validation)
-    progress.advance()
-    progress.stage("NARX: best recipe")
-    result.best_train, result.best_validation = model_records(c, "best", result.data)
-    result.models["best"] = fit_model(c, "best", result.best_train)
-    progress.advance()
-    progress.stage("NARX: control model")
-    result.control_train, result.control_validation = model_records(c, "control", result.data)
-    result.models["control"] = fit_model(c, "control", result.control_train)
-    progress.advance()
+    progress.stage("NARX: paper network, hidden-size sweep, best recipe, control model")
+    fraction = c.validation.validation_fraction
+    sweep = _sweep_tasks(c, result.train, result.validation)
+    tasks = [(_fit, (c.models.paper.model(), result.train)), *sweep,
+             (_fit_best, (c.models.best.model(), c.best_data, fraction)),
+             (_fit_control, (c.models.control.model(), c.control_data, result.data))]
+    # on workers the two long fits go first, then the sweep's largest networks
+    n = len(sweep)
+    first = [n + 2, n + 1, *sorted(range(1, n + 1), key=lambda i: -tasks[i][1][3]), 0]
+    out = _map(tasks, N_WORKERS, first=first)
+    result.models["paper"] = out[0]
+    result.sweep = _sweep_result(c, out[1:n + 1])
+    result.best_train, result.best_validation, result.models["best"] = out[n + 1]
+    result.control_train, result.control_validation, result.models["control"] = out[n + 2]
+    progress.advance(4)
+
+
+def _fit(model, train):
+    """`model` fitted to `train` (without ConvergenceWarnings)."""
+    return _quiet(model.fit, train)
+
+
+def _fit_best(model, record, fraction):
+    """The best recipe's record (simulated here), its split and `model` fitted to it."""
+    train, validation = generate_identification_data(record).split(fraction)
+    return train, validation, _fit(model, train)
+
+
+def _fit_control(model, long_hold, data):
+    """The control model's records (:func:`control_records`) and `model` fitted to them."""
+    train, validation = _control_records(long_hold, data)
+    return train, validation, _fit(model, train)
+
+
+def _map(tasks, n_workers, first=None):
+    """``[function(*args) for function, args in tasks]`` on up to `n_workers` processes,
+    every task with one BLAS thread.
+
+    One BLAS thread makes a task's numbers independent of the number of workers and of
+    the machine's cores (a network's fit amplifies the round-off of a threaded sum), and
+    saves the CPU time that idle BLAS threads spend waiting on a loaded machine. The
+    loky processes (joblib's, reused from stage to stage) are given the tasks in the order
+    of the indices `first` (the longest first); the results keep the order of `tasks`.
+    With one worker, or one task, the tasks run in this process in their order.
+    """
+    n = min(n_workers, len(tasks), os.cpu_count() or 1)
+    if n <= 1:
+        return [_one_thread(function, args) for function, args in tasks]
+    from joblib import Parallel, delayed  # heavy (loky): only when a stage runs in parallel
+
+    order = list(range(len(tasks))) if first is None else list(first)
+    out = Parallel(n_jobs=n, backend="loky", batch_size=1)(
+        delayed(_one_thread)(*tasks[i]) for i in order)
+    results = [None] * len(tasks)
+    for i, value in zip(order, out, strict=True):
+        results[i] = value
+    return results
+
+
+def _one_thread(function, args):
+    with threadpool_limits(limits=1):
+        return function(*args)
 
 
 def stage_validation(result, progress):
@@ -336,6 +436,10 @@ def stage_validation(result, progress):
 def stage_closed_loop(result, progress):
     """Every controller on every scenario.
 
+    The closed loops are independent: they run as tasks on :data:`N_WORKERS` worker
+    processes (the NNMPC's and the ideal NMPC's first, the slowest), each with a fresh
+    controller from :func:`make_controllers`.
+
     Parameters
     ----------
     result : RunResult
@@ -345,10 +449,20 @@ def stage_closed_loop(result, progress):
     """
     plant = CSTR(result.config.plant)
     factories = make_controllers(result.config, plant, result.models)
-    for name, sc in make_scenarios(result.config, plant).items():
-        result.closed_loop[name] = {}
-        for controller in CONTROLLERS:
-            progress.stage(f"closed loop: {name}, {controller}")
-            result.closed_loop[name][controller] = run_closed_loop(
-                plant, factories[controller](), sc)
-            progress.advance()
+    scenarios = make_scenarios(result.config, plant)
+    progress.stage("closed loop: every scenario and controller")
+    pairs = [(name, controller) for name in scenarios for controller in CONTROLLERS]
+    slow = ("nnmpc", "nmpc")
+    first = sorted(range(len(pairs)), key=lambda i: pairs[i][1] not in slow)
+    out = _map([(_closed_loop, (plant, factories[controller], scenarios[name]))
+                for name, controller in pairs], N_WORKERS, first=first)
+    runs = dict(zip(pairs, out, strict=True))
+    for name in scenarios:
+        result.closed_loop[name] = {controller: runs[name, controller]
+                                    for controller in CONTROLLERS}
+    progress.advance(len(pairs))
+
+
+def _closed_loop(plant, factory, sc):
+    """One closed loop with a fresh controller of `factory`."""
+    return run_closed_loop(plant, factory(), sc)
