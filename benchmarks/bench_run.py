@@ -3,9 +3,11 @@
 Runs :func:`cstrctl.workflow.run` (the full run and/or ``--quick``) into a temporary folder
 with timers around every stage of :data:`cstrctl.workflow.STAGES`, around the report, and
 around the parts inside the stages (each record, model fit, the sweep, each model's
-validation, each controller's closed loops). CPU seconds count this process and its child
-processes (worker processes included, via psutil), so a stage run in parallel shows more
-CPU than wall time. Prints one table per run and the load average before and after.
+validation, each controller's closed loops; the tasks that the stages run on worker
+processes as the stages log them). CPU seconds count this process and its child processes
+(worker processes included, via psutil), so a stage run in parallel shows more CPU than
+wall time; a task's CPU is that of its worker while it ran. Prints one table per run
+and the load average before and after.
 
 Run from the repository root::
 
@@ -20,6 +22,7 @@ import argparse
 import collections
 import functools
 import json
+import logging
 import os
 import platform
 import resource
@@ -31,9 +34,30 @@ import psutil
 from cstrctl import __version__, workflow
 from cstrctl.workflow import outputs, stages
 
-#: Functions of cstrctl.workflow.stages timed as parts (when a stage calls them).
+#: Functions of cstrctl.workflow.stages timed as parts (when a stage calls them in this
+#: process; the tasks of worker processes are timed by the stages themselves, in the
+#: ``cstrctl.workflow`` log at DEBUG level).
 _PARTS = ("make_record", "model_records", "fit_model", "run_sweep", "validate_model",
-          "run_closed_loop", "fit_models", "validate_models", "run_closed_loops")
+          "run_closed_loop")
+
+
+class _Tasks(logging.Handler):
+    """Collects the ``task NAME: WALL s, CPU s CPU`` lines of the stages."""
+
+    def __init__(self, timer, order):
+        super().__init__(logging.DEBUG)
+        self.timer, self.order = timer, order
+
+    def emit(self, record):
+        if not record.msg.startswith("task "):
+            return
+        name, wall, cpu = record.args
+        label = f"  task {name}"
+        if label not in self.order:
+            self.order.append(label)
+        self.timer.wall[label] += wall
+        self.timer.cpu[label] += cpu
+        self.timer.calls[label] += 1
 
 
 def cpu_seconds():
@@ -103,6 +127,10 @@ def timed_run(quick, out_dir=None):
         if hasattr(stages, part):
             install(stages, part, lambda args, p=part: _label(p, args))
     install(outputs, "build_report", lambda args: "report (build)")
+    logger = logging.getLogger("cstrctl.workflow")
+    handler, level = _Tasks(timer, order), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
     wall, cpu = time.perf_counter(), cpu_seconds()
     try:
         if out_dir is not None:
@@ -113,6 +141,8 @@ def timed_run(quick, out_dir=None):
     finally:
         for (module, name), original in saved.items():
             setattr(module, name, original)
+        logger.removeHandler(handler)
+        logger.setLevel(level)
     timer.wall["total"] = time.perf_counter() - wall
     timer.cpu["total"] = cpu_seconds() - cpu
     staged = sum(timer.wall[s.removeprefix("stage_")] for s in workflow.STAGES)

@@ -10,7 +10,9 @@ sweep, the validation, and every controller (:func:`make_controllers`) on every 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
+import time
 import warnings
 
 import numpy as np
@@ -33,6 +35,8 @@ __all__ = ["N_WORKERS", "STAGES", "control_records", "fit_model", "make_controll
 
 #: The stages of a run, in order (the report is written after them).
 STAGES = ("stage_data", "stage_identification", "stage_validation", "stage_closed_loop")
+
+_log = logging.getLogger("cstrctl.workflow")
 
 #: Worker processes of the identification and closed-loop stages (joblib's loky, one BLAS
 #: thread each); 1 runs their tasks in this process, one after the other.
@@ -347,7 +351,9 @@ def stage_identification(result, progress):
     # on workers the two long fits go first, then the sweep's largest networks
     n = len(sweep)
     first = [n + 2, n + 1, *sorted(range(1, n + 1), key=lambda i: -tasks[i][1][3]), 0]
-    out = _map(tasks, N_WORKERS, first=first)
+    labels = ["fit paper", *(f"sweep {task[1][2]} {task[1][3]} hidden" for task in sweep),
+              "fit best (and its record)", "fit control (and its records)"]
+    out = _map(tasks, N_WORKERS, first=first, labels=labels)
     result.models["paper"] = out[0]
     result.sweep = _sweep_result(c, out[1:n + 1])
     result.best_train, result.best_validation, result.models["best"] = out[n + 1]
@@ -372,7 +378,7 @@ def _fit_control(model, long_hold, data):
     return train, validation, _fit(model, train)
 
 
-def _map(tasks, n_workers, first=None):
+def _map(tasks, n_workers, first=None, labels=None):
     """``[function(*args) for function, args in tasks]`` on up to `n_workers` processes,
     every task with one BLAS thread.
 
@@ -381,25 +387,33 @@ def _map(tasks, n_workers, first=None):
     saves the CPU time that idle BLAS threads spend waiting on a loaded machine. The
     loky processes (joblib's, reused from stage to stage) are given the tasks in the order
     of the indices `first` (the longest first); the results keep the order of `tasks`.
-    With one worker, or one task, the tasks run in this process in their order.
+    With one worker, or one task, the tasks run in this process in their order. Each
+    task's wall and CPU seconds go to the ``cstrctl.workflow`` log at DEBUG level, named
+    by `labels` (``benchmarks/bench_run.py`` prints them).
     """
     n = min(n_workers, len(tasks), os.cpu_count() or 1)
+    order = list(range(len(tasks))) if first is None or n <= 1 else list(first)
     if n <= 1:
-        return [_one_thread(function, args) for function, args in tasks]
-    from joblib import Parallel, delayed  # heavy (loky): only when a stage runs in parallel
+        out = [_one_thread(*tasks[i]) for i in order]
+    else:
+        from joblib import Parallel, delayed  # heavy (loky): only when a stage runs on workers
 
-    order = list(range(len(tasks))) if first is None else list(first)
-    out = Parallel(n_jobs=n, backend="loky", batch_size=1)(
-        delayed(_one_thread)(*tasks[i]) for i in order)
+        out = Parallel(n_jobs=n, backend="loky", batch_size=1)(
+            delayed(_one_thread)(*tasks[i]) for i in order)
     results = [None] * len(tasks)
-    for i, value in zip(order, out, strict=True):
+    for i, (value, wall, cpu) in zip(order, out, strict=True):
         results[i] = value
+        name = tasks[i][0].__name__ if labels is None else labels[i]
+        _log.debug("task %s: %.2f s, %.2f s CPU", name, wall, cpu)
     return results
 
 
 def _one_thread(function, args):
+    """``function(*args)`` with one BLAS thread, its wall and its CPU seconds."""
+    wall, cpu = time.perf_counter(), time.process_time()
     with threadpool_limits(limits=1):
-        return function(*args)
+        value = function(*args)
+    return value, time.perf_counter() - wall, time.process_time() - cpu
 
 
 def stage_validation(result, progress):
@@ -455,7 +469,8 @@ def stage_closed_loop(result, progress):
     slow = ("nnmpc", "nmpc")
     first = sorted(range(len(pairs)), key=lambda i: pairs[i][1] not in slow)
     out = _map([(_closed_loop, (plant, factories[controller], scenarios[name]))
-                for name, controller in pairs], N_WORKERS, first=first)
+                for name, controller in pairs], N_WORKERS, first=first,
+               labels=[f"closed loop {controller}" for _, controller in pairs])
     runs = dict(zip(pairs, out, strict=True))
     for name in scenarios:
         result.closed_loop[name] = {controller: runs[name, controller]
