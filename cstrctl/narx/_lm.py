@@ -75,22 +75,28 @@ def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=
             "as parameters (use more data, fewer hidden units or alpha > 0).")
     sqa = np.sqrt(alpha)
     idx = np.flatnonzero(mask)
+    last = {}  # the last residuals: the Jacobian's point was evaluated just before
 
     def fun(theta):
+        if "theta" in last and np.array_equal(theta, last["theta"]):
+            return last["r"]
         r = residuals(theta)
         if n_decay:
             r = np.concatenate([r, sqa * theta[idx]])
+        last.update(theta=np.array(theta, dtype=float), r=r)
         return r
 
     state = {"best": np.inf, "x": theta0.copy(), "since": 0, "iter": 0,
              "train": [], "val": [], "best_iter": 0}
+    if n_decay:  # one buffer: the data rows are copied in, the weight-decay rows stay
+        stacked = np.zeros((n_data_residuals + n_decay, n))
+        stacked[n_data_residuals + np.arange(n_decay), idx] = sqa
 
     def jac(theta):
         J = jacobian(theta)
         if n_decay:
-            D = np.zeros((n_decay, n))
-            D[np.arange(n_decay), idx] = sqa
-            J = np.vstack([J, D])
+            stacked[:n_data_residuals] = J
+            J = stacked
         r = fun(theta)
         state["train"].append(0.5 * float(r @ r))
         if validation is not None:

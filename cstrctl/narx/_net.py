@@ -71,17 +71,21 @@ def forward_scaled(theta, Xs, n_hidden, activation):
     return h @ W2 + b2, h, dh
 
 
-def jacobian_scaled(theta, Xs, n_hidden, activation, h=None, dh=None):
-    """``d o / d theta``, shape ``(n_samples, n_params)``, analytic and vectorised."""
+def jacobian_scaled(theta, Xs, n_hidden, activation, h=None, dh=None, out=None):
+    """``d o / d theta``, shape ``(n_samples, n_params)``, analytic and vectorised.
+
+    Written into `out` (an array of that shape whose rows may be strided) when given.
+    """
     n, n_in = Xs.shape
     W2 = unpack(theta, n_in, n_hidden)[2]
     if h is None:
         _, h, dh = forward_scaled(theta, Xs, n_hidden, activation)
-    G = dh * W2  # d o / d z, (n, n_hidden)
-    J = np.empty((n, n_params(n_in, n_hidden)))
     i1 = n_in * n_hidden
-    J[:, :i1] = (Xs[:, :, None] * G[:, None, :]).reshape(n, i1)
-    J[:, i1:i1 + n_hidden] = G
+    J = np.empty((n, n_params(n_in, n_hidden))) if out is None else out
+    G = np.multiply(dh, W2, out=J[:, i1:i1 + n_hidden])  # d o / d z, (n, n_hidden)
+    first = J[:, :i1].view()
+    first.shape = (n, n_in, n_hidden)  # a view of J's columns (raises rather than copy)
+    np.multiply(Xs[:, :, None], G[:, None, :], out=first)
     J[:, i1 + n_hidden:i1 + 2 * n_hidden] = h
     J[:, -1] = 1.0
     return J
@@ -124,8 +128,11 @@ class Net:
         o, _, _ = forward_scaled(self.theta, self.scale(X), self.n_hidden, self.activation)
         return self.y_mean + self.y_scale * o + self._linear(X)
 
-    def predict_with_derivatives(self, X, theta_jac=True):
-        """``f(X)``, ``df/dX`` (n, n_inputs) and, optionally, ``df/dtheta`` (n, n_params)."""
+    def predict_with_derivatives(self, X, theta_jac=True, out=None):
+        """``f(X)``, ``df/dX`` (n, n_inputs) and, optionally, ``df/dtheta`` (n, n_params).
+
+        ``df/dtheta`` is written into `out` (shape (n, n_params)) when given.
+        """
         Xs = self.scale(X)
         o, h, dh = forward_scaled(self.theta, Xs, self.n_hidden, self.activation)
         W1, _, W2, _ = unpack(self.theta, self.n_inputs, self.n_hidden)
@@ -136,8 +143,9 @@ class Net:
             dfdx = dfdx + self.skip
         dfdt = None
         if theta_jac:
-            dfdt = self.y_scale * jacobian_scaled(self.theta, Xs, self.n_hidden,
-                                                  self.activation, h, dh)
+            dfdt = jacobian_scaled(self.theta, Xs, self.n_hidden, self.activation, h, dh,
+                                   out=out)
+            dfdt *= self.y_scale
         return self.y_mean + self.y_scale * o + self._linear(X), dfdx, dfdt
 
     def with_theta(self, theta):

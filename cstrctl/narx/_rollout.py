@@ -40,24 +40,24 @@ def rollout(net, y, U, starts, horizon, n_output_lags, sensitivities=False):
     -------
     pred : ndarray, shape (W, horizon)
     sens : ndarray, shape (W, horizon, n_params) or None
+        C-contiguous (``sens.reshape(W * horizon, -1)`` is a view).
     """
     na = n_output_lags
     W = starts.size
     B = np.empty((W, na + horizon))
     B[:, :na] = y[starts[:, None] - na + np.arange(na)]
     S = None
-    if sensitivities:
-        S = np.zeros((W, na + horizon, net.theta.size))
+    if sensitivities:  # only the predictions' (a measured output's is zero), contiguous
+        S = np.empty((W, horizon, net.theta.size))
     for j in range(horizon):
         X = np.concatenate([B[:, j:na + j][:, ::-1], U[starts + j]], axis=1)
         if sensitivities:
-            f, dfdx, dfdt = net.predict_with_derivatives(X)
-            s = dfdt
+            s = S[:, j]
+            f, dfdx, _ = net.predict_with_derivatives(X, out=s)
             for lag in range(1, na + 1):
                 if j - lag >= 0:  # the lagged output is a prediction, not a measurement
-                    s += dfdx[:, lag - 1, None] * S[:, na + j - lag]
-            S[:, na + j] = s
+                    s += dfdx[:, lag - 1, None] * S[:, j - lag]
         else:
             f = net.predict(X)
         B[:, na + j] = f
-    return B[:, na:], (S[:, na:] if sensitivities else None)
+    return B[:, na:], S

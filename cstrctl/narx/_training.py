@@ -84,7 +84,9 @@ def fit_multistep(model, u, y, n_tr, max_lag, seg, h, max_nfev):
 
     def jacobian(th):
         _, S = rollout(net0.with_theta(th), y, U, starts, h, na, sensitivities=True)
-        return S.reshape(n_res, -1) * w
+        J = S.reshape(n_res, -1)  # a view: S is fresh and contiguous
+        J *= w
+        return J
 
     validation = None
     vstarts = _windows(model, n_tr, y.size, max_lag, seg, h) if n_tr < y.size else ()
