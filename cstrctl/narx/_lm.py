@@ -21,7 +21,8 @@ class _EarlyStop(Exception):
 
 def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=0.0,
                         weight_mask=None, max_nfev=200, tol=1e-8, validation=None,
-                        n_iter_no_change=10, what="the data", solver="minpack"):
+                        n_iter_no_change=10, what="the data", solver="minpack",
+                        jacobian_out=False):
     """Minimise ``0.5 * (||r(theta)||**2 + alpha * ||theta[weight_mask]||**2)`` by LM.
 
     Parameters
@@ -55,6 +56,10 @@ def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=
         failed one. Forming ``J^T J`` is one BLAS product, so it is much faster for tall
         Jacobians with hundreds of parameters (squaring the condition number, as
         ``trainlm`` does).
+    jacobian_out : bool, default=False
+        Call ``jacobian(theta, out)`` with ``out`` the (m, n) array (C-contiguous) to
+        write ``dr/dtheta`` into (or None), saving a copy of a tall Jacobian per
+        iteration; the values are the same.
 
     Returns
     -------
@@ -93,9 +98,13 @@ def levenberg_marquardt(residuals, jacobian, theta0, *, n_data_residuals, alpha=
         stacked[n_data_residuals + np.arange(n_decay), idx] = sqa
 
     def jac(theta):
-        J = jacobian(theta)
+        if jacobian_out:
+            J = jacobian(theta, stacked[:n_data_residuals] if n_decay else None)
+        else:
+            J = jacobian(theta)
         if n_decay:
-            stacked[:n_data_residuals] = J
+            if J.base is not stacked:
+                stacked[:n_data_residuals] = J
             J = stacked
         r = fun(theta)
         state["train"].append(0.5 * float(r @ r))

@@ -16,7 +16,7 @@ import numpy as np
 __all__ = ["rollout"]
 
 
-def rollout(net, y, U, starts, horizon, n_output_lags, sensitivities=False):
+def rollout(net, y, U, starts, horizon, n_output_lags, sensitivities=False, out=None):
     """Predict ``horizon`` steps ahead from each start, optionally with d/dtheta.
 
     Parameters
@@ -35,6 +35,8 @@ def rollout(net, y, U, starts, horizon, n_output_lags, sensitivities=False):
         ``na``.
     sensitivities : bool
         Also propagate ``d pred / d theta``.
+    out : ndarray, shape (W, horizon, n_params), optional
+        Where to write the sensitivities (a new array by default).
 
     Returns
     -------
@@ -48,7 +50,7 @@ def rollout(net, y, U, starts, horizon, n_output_lags, sensitivities=False):
     B[:, :na] = y[starts[:, None] - na + np.arange(na)]
     S = None
     if sensitivities:  # only the predictions' (a measured output's is zero), contiguous
-        S = np.empty((W, horizon, net.theta.size))
+        S = np.empty((W, horizon, net.theta.size)) if out is None else out
     for j in range(horizon):
         X = np.concatenate([B[:, j:na + j][:, ::-1], U[starts + j]], axis=1)
         if sensitivities:

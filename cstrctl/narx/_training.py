@@ -82,9 +82,12 @@ def fit_multistep(model, u, y, n_tr, max_lag, seg, h, max_nfev):
         pred, _ = rollout(net0.with_theta(th), y, U, starts, h, na)
         return ((pred - target) * w).ravel()
 
-    def jacobian(th):
-        _, S = rollout(net0.with_theta(th), y, U, starts, h, na, sensitivities=True)
-        J = S.reshape(n_res, -1)  # a view: S is fresh and contiguous
+    def jacobian(th, out):
+        if out is not None:
+            out = out.reshape(starts.size, h, -1)  # a view: `out` is C-contiguous
+        _, S = rollout(net0.with_theta(th), y, U, starts, h, na, sensitivities=True,
+                       out=out)
+        J = S.reshape(n_res, -1)  # a view: S is contiguous
         J *= w
         return J
 
@@ -106,7 +109,7 @@ def fit_multistep(model, u, y, n_tr, max_lag, seg, h, max_nfev):
         weight_mask=_net.weight_mask(n_in, model.hidden_layer_size),
         max_nfev=max_nfev, tol=model.tol, validation=validation,
         n_iter_no_change=model.n_iter_no_change, what="the multi-step windows",
-        solver=model.solver)
+        solver=model.solver, jacobian_out=True)
     model.regressor_._set_weights(result.x, n_in)
     return result
 
