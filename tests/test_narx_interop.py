@@ -13,7 +13,7 @@ control = pytest.importorskip("control")
 
 #: Small structures of every family: the paper's, an input delay, input blocks (one group
 #: and groups that lengthen), a coarser sample time, the other activation, the increment
-#: output and differenced inputs (the network's fixed linear maps).
+#: output and differenced inputs (the network's fixed linear maps), low-pass input filters.
 STRUCTURES = {
     "paper": {"n_output_lags": 2, "n_input_lags": 2},
     "delay": {"n_output_lags": 2, "n_input_lags": 3, "input_delay": 2},
@@ -24,6 +24,8 @@ STRUCTURES = {
     "coarse": {"n_output_lags": 1, "n_input_lags": 4, "sample_time_multiple": 5,
                "difference_inputs": True},
     "differences": {"n_output_lags": 2, "n_input_lags": 2, "difference_inputs": True},
+    "filters": {"n_output_lags": 1, "n_input_lags": 2, "input_filters": (4.0, 12.0),
+                "filter_length": 40, "predict_increment": True},
 }
 
 

@@ -13,11 +13,20 @@ Long input memory in few regressors: ``input_blocks = (nB, L)`` (or groups
 consecutive blocks of ``L`` samples laid back to back before the dense input lags.
 :func:`input_features` forms all input regressors of a record, :func:`block_matrix` the
 linear map from raw input lags to them (what the controller's Jacobian folds in).
+
+Long input memory as low-pass filters: ``input_filters = (tau_1, ..., tau_m)`` (time
+constants in samples) appends ``m`` columns, each a first-order low-pass filter of ``u``
+realised as a normalised exponential FIR kernel over the ``filter_length`` most recent
+raw input lags (``w_l = a^l (1 - a) / (1 - a^L)``, ``a = exp(-1/tau)``, ``l = 0..L-1``,
+lag 0 = ``u[t-1-nk]``): like the block means, a fixed linear map of the raw input
+history (:func:`filter_weights`), so the horizon Jacobian, the free run and the
+python-control state need nothing else.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 import numbers
 
 import numpy as np
@@ -25,7 +34,8 @@ import numpy as np
 from cstrctl._validate import check_finite_positive, check_int
 from cstrctl.data import _check_record, decimate_io
 
-__all__ = ["MAX_LAG", "block_lengths", "block_matrix", "input_features", "lag_embed"]
+__all__ = ["MAX_LAG", "block_lengths", "block_matrix", "filter_weights", "input_features",
+           "lag_embed"]
 
 #: Largest lag order, input delay, block count and block length, and largest input
 #: history ``n_input_lags + input_delay + sum of the block lengths`` (samples at the
@@ -33,12 +43,66 @@ __all__ = ["MAX_LAG", "block_lengths", "block_matrix", "input_features", "lag_em
 MAX_LAG = 10_000
 
 
-def _max_lag(n_output_lags, n_input_lags, input_delay, input_blocks=None):
-    return max(n_output_lags, n_input_lags + input_delay + _block_span(input_blocks))
+def _max_lag(n_output_lags, n_input_lags, input_delay, input_blocks=None, filters=None):
+    return max(n_output_lags, input_delay + _raw_span(n_input_lags, input_blocks, filters))
 
 
 def _block_span(input_blocks):
     return sum(block_lengths(input_blocks))
+
+
+def _raw_span(n_input_lags, input_blocks=None, filters=None):
+    """Raw input lags the regressors read (dense lags and blocks, or the filters' kernel)."""
+    span = n_input_lags + _block_span(input_blocks)
+    return max(span, filters[1]) if filters else span
+
+
+def _check_filters(input_filters, filter_length=None):
+    """``None`` or ``(taus, length)`` from time constants (samples) and a kernel length.
+
+    ``filter_length`` defaults to ``ceil(3 * max(taus))`` (the kernel's tail then holds
+    ``exp(-3)`` = 5 % of an untruncated filter's weight, renormalised away).
+    """
+    if input_filters is None:
+        if filter_length is not None:
+            raise ValueError("`filter_length` is only used with `input_filters`; got "
+                             f"filter_length = {filter_length!r} without filters.")
+        return None
+    if isinstance(input_filters, str | bytes) or not hasattr(input_filters, "__len__") \
+            or len(input_filters) == 0:
+        raise ValueError("`input_filters` must be None or a non-empty sequence of time "
+                         f"constants (samples, > 0); got {input_filters!r}.")
+    taus = tuple(check_finite_positive("input_filters time constant", t)
+                 for t in input_filters)
+    if filter_length is None:
+        length = math.ceil(3.0 * max(taus))
+        if length > MAX_LAG:
+            raise ValueError(f"the default `filter_length` = ceil(3 * max(input_filters)) "
+                             f"must be at most {MAX_LAG} samples; got {length} (give "
+                             "`filter_length` or shorter time constants).")
+    else:
+        length = check_int("filter_length", filter_length, minimum=1, maximum=MAX_LAG)
+    return taus, length
+
+
+def filter_weights(filters):
+    """FIR kernels of the input filters: ``W[l, j]`` weighs raw lag ``l`` in filter ``j``.
+
+    Parameters
+    ----------
+    filters : (tuple of float, int)
+        Checked ``(time constants in samples, kernel length L)``.
+
+    Returns
+    -------
+    ndarray, shape (L, n_filters)
+        ``a^l (1 - a) / (1 - a^L)`` with ``a = exp(-1/tau)``: each column sums to 1.
+    """
+    taus, length = filters
+    a = np.exp(-1.0 / np.asarray(taus, dtype=float))
+    lags = np.arange(length)[:, None]
+    W = a[None, :] ** lags
+    return W / W.sum(axis=0)
 
 
 def _check_blocks(input_blocks):
@@ -73,18 +137,20 @@ def _check_lags(n_output_lags, n_input_lags, input_delay):
     return na, nb, nk
 
 
-def _check_history(n_input_lags, input_delay, input_blocks):
+def _check_history(n_input_lags, input_delay, input_blocks, filters=None):
     """Raise unless the past inputs a prediction reads stay within :data:`MAX_LAG`."""
-    history = n_input_lags + input_delay + _block_span(input_blocks)
+    history = input_delay + _raw_span(n_input_lags, input_blocks, filters)
     if history > MAX_LAG:
         raise ValueError(
-            f"the input history `n_input_lags` + `input_delay` + the lengths of "
-            f"`input_blocks` must be at most {MAX_LAG} samples (larger values cannot run "
-            f"in reasonable time or memory); got {history}.")
+            f"the input history `input_delay` + the larger of (`n_input_lags` + the "
+            f"lengths of `input_blocks`) and `filter_length` must be at most {MAX_LAG} "
+            f"samples (larger values cannot run in reasonable time or memory); got "
+            f"{history}.")
     return history
 
 
-def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blocks=None):
+def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blocks=None,
+              input_filters=None, filter_length=None):
     """The NARX regressor matrix and targets of a record (a pure function).
 
     Parameters
@@ -98,24 +164,32 @@ def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blo
         samples before the dense input lags: column ``na + nb + j`` holds
         ``mean(u[t-nk-nb-(j+1)L : t-nk-nb-jL])`` (long input memory in few regressors).
         A sequence of such pairs lays the groups back to back, most recent first.
+    input_filters : sequence of float, optional
+        Time constants (samples) of first-order low-pass filters of ``u``, one column
+        each after the block means: ``sum_l w_l u[t-1-nk-l]`` over ``l < filter_length``
+        (:func:`filter_weights`).
+    filter_length : int, optional
+        Length ``L`` of the filters' kernels (samples); default ``ceil(3 max tau)``.
 
     Returns
     -------
-    X : ndarray, shape (n_samples - max_lag, na + nb [+ nB])
+    X : ndarray, shape (n_samples - max_lag, na + nb [+ nB] [+ n_filters])
         Row ``i`` (target index ``t = max_lag + i``) holds
-        ``[y[t-1], ..., y[t-na], u[t-1-nk], ..., u[t-nk-nb]]`` (then the block means).
+        ``[y[t-1], ..., y[t-na], u[t-1-nk], ..., u[t-nk-nb]]`` (then the block means and
+        the filtered inputs); ``max_lag = max(na, nk + max(nb + nB L, filter_length))``.
     target : ndarray, shape (n_samples - max_lag,)
         ``y[max_lag:]``.
 
     Raises
     ------
     TypeError
-        If a lag, the delay or a block size is not an integer.
+        If a lag, the delay, a block size or the filter length is not an integer, or a
+        time constant not a real number.
     ValueError
-        If the lengths differ, a value is not finite, a lag, the delay, a block size or
-        the input history ``nb + nk + nB L`` is outside ``[1, MAX_LAG]`` (``nk``:
-        ``[0, MAX_LAG]``), or the record is not longer than
-        ``max_lag = max(na, nb + nk + nB L)``.
+        If the lengths differ, a value is not finite, a lag, the delay, a block size,
+        the filter length or the input history is outside ``[1, MAX_LAG]`` (``nk``:
+        ``[0, MAX_LAG]``), a time constant is not > 0, or the record is not longer than
+        ``max_lag``.
 
     Examples
     --------
@@ -128,18 +202,16 @@ def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blo
     """
     na, nb, nk = _check_lags(n_output_lags, n_input_lags, input_delay)
     blocks = _check_blocks(input_blocks)
-    _check_history(nb, nk, blocks)
+    filters = _check_filters(input_filters, filter_length)
+    _check_history(nb, nk, blocks, filters)
     u, y = _check_record(u, y)
-    m = _max_lag(na, nb, nk, blocks)
+    m = _max_lag(na, nb, nk, blocks, filters)
     if y.size <= m:
         raise ValueError(f"the record must be longer than max_lag = {m} samples for these "
                          f"lags; got n_samples = {y.size}.")
     n = y.size
     cols = [y[m - lag:n - lag] for lag in range(1, na + 1)]
-    cols += [u[m - 1 - nk - i:n - 1 - nk - i] for i in range(nb)]
-    X = np.column_stack(cols)
-    if blocks:
-        X = np.column_stack([X, input_features(u, 0, nk + nb, blocks)[m:]])
+    X = np.column_stack([*cols, input_features(u, nb, nk, blocks, filters)[m:]])
     return X, y[m:].copy()
 
 
@@ -163,7 +235,7 @@ def block_lengths(input_blocks):
     return tuple(int(length) for n, length in input_blocks for _ in range(int(n)))
 
 
-def input_features(u, n_input_lags, input_delay, input_blocks=None):
+def input_features(u, n_input_lags, input_delay, input_blocks=None, filters=None):
     """Input regressors of every target index ``t`` (NaN where they do not exist).
 
     Columns ``i < nb``: ``u[t - 1 - input_delay - i]``. With ``input_blocks``, one more
@@ -171,7 +243,8 @@ def input_features(u, n_input_lags, input_delay, input_blocks=None):
     ``((n1, L1), (n2, L2), ...)``, most recent first): the mean of ``u`` over the
     block, the blocks laid back to back before the dense lags (the first ends at
     ``u[s - 1]``, ``s = t - input_delay - nb``), from a cumulative sum (no ``nB L``
-    columns formed).
+    columns formed). With ``filters``, one more column per filter:
+    ``sum_l W[l, j] u[t-1-input_delay-l]`` (:func:`filter_weights`), a convolution.
 
     Parameters
     ----------
@@ -181,14 +254,17 @@ def input_features(u, n_input_lags, input_delay, input_blocks=None):
         ``nb`` and ``nk``.
     input_blocks : (int, int) or sequence of (int, int), optional
         Checked blocks (see :func:`lag_embed`).
+    filters : (tuple of float, int), optional
+        Checked filters ``(time constants, kernel length)`` (``_check_filters``).
 
     Returns
     -------
-    ndarray, shape (n, nb + n_blocks)
+    ndarray, shape (n, nb + n_blocks + n_filters)
     """
     n = u.size
     lengths = block_lengths(input_blocks)
-    U = np.full((n, n_input_lags + len(lengths)), np.nan)
+    n_filters = len(filters[0]) if filters else 0
+    U = np.full((n, n_input_lags + len(lengths) + n_filters), np.nan)
     for i in range(n_input_lags):
         shift = 1 + input_delay + i
         if shift < n:
@@ -204,10 +280,19 @@ def input_features(u, n_input_lags, input_delay, input_blocks=None):
                 U[first:, n_input_lags + j] = (csum[s - back]
                                                - csum[s - back - length]) / length
             back += length
+    if filters:
+        W = filter_weights(filters)
+        first = input_delay + W.shape[0]  # smallest t whose kernel is all data
+        col = n_input_lags + len(lengths)
+        for j in range(n_filters):
+            if first < n:
+                # conv[i] = sum_l W[l, j] u[i - l]; column t reads i = t - 1 - input_delay
+                conv = np.convolve(u, W[:, j])[:n]
+                U[first:, col + j] = conv[first - 1 - input_delay:n - 1 - input_delay]
     return U
 
 
-def block_matrix(n_input_lags, input_blocks):
+def block_matrix(n_input_lags, input_blocks, filters=None):
     """``T`` with ``features = raw_lags @ T``, raw lag ``l`` = ``u[t - 1 - nk - l]``.
 
     Parameters
@@ -216,20 +301,27 @@ def block_matrix(n_input_lags, input_blocks):
         ``nb``, the dense input lags.
     input_blocks : (int, int) or sequence of (int, int), optional
         Checked blocks (see :func:`lag_embed`).
+    filters : (tuple of float, int), optional
+        Checked filters ``(time constants, kernel length)``.
 
     Returns
     -------
-    ndarray, shape (nb + sum(lengths), nb + n_blocks)
-        The identity on the dense lags, ``1/L`` on each block's samples.
+    ndarray, shape (max(nb + sum(lengths), filter_length), nb + n_blocks + n_filters)
+        The identity on the dense lags, ``1/L`` on each block's samples, the filters'
+        kernels (:func:`filter_weights`) in their columns.
     """
     lengths = block_lengths(input_blocks)
     nb = n_input_lags
-    T = np.zeros((nb + sum(lengths), nb + len(lengths)))
+    n_filters = len(filters[0]) if filters else 0
+    T = np.zeros((_raw_span(nb, input_blocks, filters), nb + len(lengths) + n_filters))
     T[:nb, :nb] = np.eye(nb)
     row = nb
     for j, length in enumerate(lengths):
         T[row:row + length, nb + j] = 1.0 / length
         row += length
+    if filters:
+        W = filter_weights(filters)
+        T[:W.shape[0], nb + len(lengths):] = W
     return T
 
 

@@ -1,6 +1,6 @@
 """The controller's horizon prediction of :class:`cstrctl.narx.NARXModel`: recursive
 predictions over ``N`` planned inputs and their analytic Jacobian (forward recursion
-through the predictions; block means folded into the input weights).
+through the predictions; block means and input filters folded into the input weights).
 
 An optimiser evaluates many plans from the same past, so the work is split in two:
 
@@ -246,7 +246,7 @@ def _build_cache(model):
     na, nb, nk = model.n_output_lags, model.n_input_lags, model.input_delay
     A, a, v, c, lin = net.unscaled_weights()
     # weights on the raw input lags u(t-1-nk-l): block means folded in
-    T = block_matrix(nb, model._blocks())
+    T = block_matrix(nb, model._blocks(), model._filters())
     Au, lu = T @ A[na:], T @ lin[na:]
     cache = {"regressor": model.regressor_, "na": na, "nb": T.shape[0], "nk": nk,
              "Ay": A[:na].copy(), "Au": Au, "a": a, "v": v, "c": c, "ly": lin[:na].copy(),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from cstrctl._validate import as_float_array
-from cstrctl.narx._embedding import block_lengths, block_matrix
+from cstrctl.narx._embedding import block_matrix
 
 __all__ = ["iosystem_state", "state_names", "to_iosystem"]
 
@@ -117,8 +117,8 @@ def to_iosystem(model, name=None):
     na, nb, nk = model.n_output_lags, model.n_input_lags, model.input_delay
     blocks = model._blocks()
     H = model.n_input_history_
-    n_raw = nb + sum(block_lengths(blocks))
-    T = block_matrix(nb, blocks)  # raw lags u(k-1-nk-l) -> the input regressors
+    T = block_matrix(nb, blocks, model._filters())  # raw lags u(k-1-nk-l) -> regressors
+    n_raw = T.shape[0]
     Ay, Au, ly, lu = A[:na], A[na:], lin[:na], lin[na:]
     tanh = net.activation == "tanh"
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from cstrctl._validate import check_finite_positive
 from cstrctl.narx import _net
-from cstrctl.narx._embedding import _block_span, _max_lag
+from cstrctl.narx._embedding import _max_lag, _raw_span
 
 __all__ = ["FORMAT_VERSION", "load_model", "save_model"]
 
@@ -96,6 +96,8 @@ def load_model(model_class, path):
         model = model_class(**meta["params"])
         if model.input_blocks is not None:
             model.input_blocks = model._blocks()
+        if model.input_filters is not None:
+            model.input_filters = tuple(model.input_filters)
         _, nb, nk = model._check_params()
         n_in, n_h = model._n_inputs(), model.hidden_layer_size
         theta = np.asarray(arrays["theta"], dtype=float)
@@ -117,7 +119,7 @@ def load_model(model_class, path):
         if not np.isclose(dt, data_dt * model.sample_time_multiple, rtol=1e-9, atol=0):
             raise ValueError(f"`dt_` must be sample_time_multiple * data_dt_ = "
                              f"{data_dt * model.sample_time_multiple}; got {dt}")
-        max_lag = _max_lag(model.n_output_lags, nb, nk, model._blocks())
+        max_lag = _max_lag(model.n_output_lags, nb, nk, model._blocks(), model._filters())
         if meta["max_lag_"] != max_lag:
             raise ValueError(f"`max_lag_` must be {max_lag} for these lags; got "
                              f"{meta['max_lag_']!r}")
@@ -133,7 +135,7 @@ def load_model(model_class, path):
         model.dt_ = dt
         model.data_dt_ = data_dt
         model.max_lag_ = max_lag
-        model.n_input_history_ = nb + nk + _block_span(model._blocks())
+        model.n_input_history_ = nk + _raw_span(nb, model._blocks(), model._filters())
         model.n_train_samples_ = int(meta["n_train_samples_"])
         model.optimize_result_ = None
     except (KeyError, TypeError, ValueError) as exc:

@@ -24,12 +24,13 @@ from cstrctl._validate import as_float_array, check_int
 from cstrctl.data import _check_record
 from cstrctl.narx import _horizon, _interop, _io
 from cstrctl.narx._embedding import (
-    _block_span,
     _check_blocks,
+    _check_filters,
     _check_history,
     _check_lags,
     _decimate_segments,
     _max_lag,
+    _raw_span,
     _unpack_data,
     block_lengths,
     input_features,
@@ -141,6 +142,19 @@ class NARXModel(BaseEstimator):
         the past, e.g. ``((5, 10), (5, 40), (5, 120))``: 170 s in 15 regressors. The
         slow level ``h`` is a function of the input history alone, so this gives it to
         the network without 1000 lags.
+    input_filters : sequence of float, optional
+        Time constants (samples at the model's sample time) of first-order low-pass
+        filters of ``u`` given to the network after the block means, e.g.
+        ``(100, 250, 500, 1000)`` at 0.2 s (20-200 s): an input memory of a few
+        regressors that weighs the recent past most. Each is a normalised exponential
+        FIR kernel over the ``filter_length`` most recent raw inputs (a fixed linear map
+        of the input history, as the block means: see
+        :func:`cstrctl.narx._embedding.filter_weights`). Only with ``loss='one_step'``
+        and without ``validation_metric='free_run'`` (the multi-step training does not
+        form them yet).
+    filter_length : int, optional
+        Length of the filters' kernels (samples, at most ``MAX_LAG``); default
+        ``ceil(3 * max(input_filters))``. It is part of the input history.
     random_state : int, RandomState instance or None, default=None
         Seeds the initial weights.
 
@@ -156,7 +170,8 @@ class NARXModel(BaseEstimator):
         Initial samples a prediction needs.
     n_input_history_ : int
         Past inputs :meth:`predict_horizon` reads (``u_past`` must be at least this
-        long): ``n_input_lags + input_delay + n_blocks * block_length``.
+        long): ``input_delay + max(n_input_lags + n_blocks * block_length,
+        filter_length)``.
     optimize_result_ : OptimizeResult
         Result of the last LM stage (multi-step if ``loss != 'one_step'``).
     n_train_samples_ : int
@@ -181,7 +196,8 @@ class NARXModel(BaseEstimator):
                  max_nfev=200, multistep_max_nfev=100, tol=1e-8, early_stopping=False,
                  validation_fraction=0.25, n_iter_no_change=10, validation_metric="loss",
                  difference_inputs=False, predict_increment=False, solver="minpack",
-                 input_blocks=None, random_state=None):
+                 input_blocks=None, input_filters=None, filter_length=None,
+                 random_state=None):
         self.n_output_lags = n_output_lags
         self.n_input_lags = n_input_lags
         self.input_delay = input_delay
@@ -204,19 +220,26 @@ class NARXModel(BaseEstimator):
         self.predict_increment = predict_increment
         self.solver = solver
         self.input_blocks = input_blocks
+        self.input_filters = input_filters
+        self.filter_length = filter_length
         self.random_state = random_state
 
     # ---------------------------------------------------------------- fitting
     def _blocks(self):
         return _check_blocks(self.input_blocks)
 
+    def _filters(self):
+        return _check_filters(self.input_filters, self.filter_length)
+
     def _n_inputs(self):
-        """Network inputs: output lags, dense input lags, block means."""
-        return self.n_output_lags + self.n_input_lags + len(block_lengths(self._blocks()))
+        """Network inputs: output lags, dense input lags, block means, filtered inputs."""
+        filters = self._filters()
+        return (self.n_output_lags + self.n_input_lags + len(block_lengths(self._blocks()))
+                + (len(filters[0]) if filters else 0))
 
     @property
     def n_network_inputs(self):
-        """Inputs of the network: output lags, input lags and input block means."""
+        """Inputs of the network: output lags, input lags, block means, filtered inputs."""
         return self._n_inputs()
 
     def _structure(self):
@@ -257,7 +280,14 @@ class NARXModel(BaseEstimator):
         for name in ("difference_inputs", "predict_increment"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise TypeError(f"`{name}` must be a bool; got {getattr(self, name)!r}.")
-        _check_history(nb, nk, self._blocks())
+        filters = self._filters()
+        _check_history(nb, nk, self._blocks(), filters)
+        if filters and (self.loss != "one_step" or (self.early_stopping
+                                                    and self.validation_metric == "free_run")):
+            raise ValueError("`input_filters` need loss='one_step' without "
+                             "validation_metric='free_run' (the multi-step training does "
+                             f"not form the filtered inputs yet); got loss={self.loss!r}, "
+                             f"validation_metric={self.validation_metric!r}.")
         self._make_regressor(early_stopping=self.early_stopping)._check_params()
         return na, nb, nk
 
@@ -291,8 +321,8 @@ class NARXModel(BaseEstimator):
         u, y, data_dt, seg_starts = _unpack_data(data, y, dt)
         m = self.sample_time_multiple
         u, y, seg = _decimate_segments(u, y, seg_starts, m)
-        blocks = self._blocks()
-        max_lag = _max_lag(na, nb, nk, blocks)
+        blocks, filters = self._blocks(), self._filters()
+        max_lag = _max_lag(na, nb, nk, blocks, filters)
         n_val = round(self.validation_fraction * y.size) if self.early_stopping else 0
         n_tr = y.size - n_val
         multi = self.loss != "one_step"
@@ -307,7 +337,8 @@ class NARXModel(BaseEstimator):
                 + (" and in the validation block" if n_val else "")
                 + f"; got n_samples = {y.size} after resampling by {m}.")
         X, target = lag_embed(u, y, n_output_lags=na, n_input_lags=nb, input_delay=nk,
-                              input_blocks=blocks)
+                              input_blocks=blocks, input_filters=self.input_filters,
+                              filter_length=self.filter_length)
         # rows whose lag window straddles a restart of the plant are dropped
         rows_t = np.arange(max_lag, y.size)
         keep = rows_t - seg[0][rows_t] >= max_lag
@@ -339,7 +370,7 @@ class NARXModel(BaseEstimator):
         self.dt_ = float(data_dt * m)
         self.data_dt_ = float(data_dt)
         self.max_lag_ = max_lag
-        self.n_input_history_ = nb + nk + _block_span(blocks)
+        self.n_input_history_ = nk + _raw_span(nb, blocks, filters)
         self.optimize_result_ = result
         self.n_train_samples_ = int(n_tr)
         return self
@@ -397,7 +428,8 @@ class NARXModel(BaseEstimator):
         yhat = y.copy()
         if y.size - m < k:
             return yhat
-        U = input_features(u, self.n_input_lags, self.input_delay, self._blocks())
+        U = input_features(u, self.n_input_lags, self.input_delay, self._blocks(),
+                           self._filters())
         starts = np.arange(m, y.size - k + 1)
         pred, _ = rollout(net, y, U, starts, k, self.n_output_lags)
         yhat[m + k - 1:] = pred[:, -1]
@@ -429,7 +461,7 @@ class NARXModel(BaseEstimator):
         yhat[:self.max_lag_] = y_init
         Ay, Au, ly = A[:na], A[na:], lin[:na]
         # the input part of the hidden pre-activation for every target t, in one product
-        U = input_features(u, nb, nk, self._blocks())
+        U = input_features(u, nb, nk, self._blocks(), self._filters())
         zu = np.full((n, a.size), np.nan)
         cu = np.full(n, np.nan)
         if n > self.max_lag_:

@@ -1,0 +1,213 @@
+"""NARXModel(input_filters=...): low-pass filters of the input as a linear input memory.
+
+Against truth: the filtered columns equal the explicit weighted sums of the raw inputs,
+the horizon prediction equals the free run and its Jacobian finite differences, the
+compiled and the numpy recursions agree, and the model file keeps the filters.
+"""
+
+import numpy as np
+import pytest
+
+from cstrctl.data import IODataset
+from cstrctl.narx import NARXModel, lag_embed
+from cstrctl.narx._embedding import (
+    _check_filters,
+    block_matrix,
+    filter_weights,
+    input_features,
+)
+from cstrctl.narx._kernel import horizon_kernel
+
+# the small fits stop at their evaluation budget on purpose
+pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+
+
+def _slow_record(seed, n_samples=1500):
+    """A stable system whose output needs a slow input memory (a 20-sample low-pass)."""
+    rng = np.random.default_rng(seed)
+    u = np.repeat(rng.uniform(-1.0, 1.0, n_samples // 10 + 1), 10)[:n_samples]
+    y = np.zeros(n_samples)
+    x = 0.0
+    for t in range(1, n_samples):
+        x = 0.95 * x + 0.05 * u[t - 1]
+        y[t] = 0.6 * y[t - 1] + 0.3 * np.tanh(u[t - 1] + 2.0 * x)
+    return IODataset(u=u, y=y, dt=0.5)
+
+
+@pytest.mark.parametrize(("taus", "length"), [((3.0,), 10), ((2.0, 7.5), 25),
+                                              ((50.0, 1.0, 10.0), 40)])
+def test_filter_weights_are_normalised_exponentials(taus, length):
+    W = filter_weights(_check_filters(taus, length))
+    assert W.shape == (length, len(taus))
+    np.testing.assert_allclose(W.sum(axis=0), 1.0, rtol=1e-13)
+    for j, tau in enumerate(taus):
+        np.testing.assert_allclose(W[1:, j] / W[:-1, j], np.exp(-1.0 / tau), rtol=1e-12)
+
+
+def test_default_filter_length_is_three_time_constants():
+    assert _check_filters((4.0, 10.2))[1] == 31
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize(("nb", "nk", "blocks", "taus", "length"), [
+    (2, 0, None, (3.0,), 12),
+    (1, 2, (2, 4), (2.0, 6.0), 9),      # filters shorter than the blocks' span
+    (3, 1, ((1, 2), (1, 3)), (5.0,), 30),
+])
+def test_filter_columns_are_the_weighted_input_sums(seed, nb, nk, blocks, taus, length):
+    rng = np.random.default_rng(seed)
+    u, y = rng.normal(size=80), rng.normal(size=80)
+    X, target = lag_embed(u, y, n_output_lags=2, n_input_lags=nb, input_delay=nk,
+                          input_blocks=blocks, input_filters=taus, filter_length=length)
+    filters = _check_filters(taus, length)
+    W = filter_weights(filters)
+    T = block_matrix(nb, blocks, filters)
+    span = T.shape[0]
+    m = max(2, nk + span)
+    assert X.shape == (80 - m, T.shape[1] + 2)
+    for i, t in enumerate(range(m, 80)):
+        raw = u[t - 1 - nk - np.arange(span)]  # raw lag l = u[t-1-nk-l]
+        expected = [raw[:length] @ W[:, j] for j in range(len(taus))]
+        np.testing.assert_allclose(X[i, -len(taus):], expected, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(X[i, 2:], raw @ T, rtol=1e-12, atol=1e-13)
+    np.testing.assert_array_equal(target, y[m:])
+    np.testing.assert_allclose(input_features(u, nb, nk, blocks, filters)[m:], X[:, 2:],
+                               rtol=1e-12, atol=1e-13)
+
+
+@pytest.fixture(scope="module", params=[
+    {"n_output_lags": 1, "n_input_lags": 2, "input_filters": (5.0, 20.0),
+     "filter_length": 60, "predict_increment": True},
+    {"n_output_lags": 2, "n_input_lags": 1, "input_delay": 1, "input_blocks": (2, 5),
+     "input_filters": (8.0,), "activation": "logistic"},
+], ids=["increment", "delay-blocks"])
+def filtered(request):
+    data = _slow_record(0)
+    return NARXModel(**request.param, hidden_layer_size=4, max_nfev=40, solver="normal",
+                     random_state=0).fit(data)
+
+
+def test_filtered_model_structure(filtered):
+    f = filtered._filters()
+    span = max(filtered.n_input_lags + sum(n * L for n, L in
+                                           ([filtered.input_blocks]
+                                            if filtered.input_blocks else [])), f[1])
+    assert filtered.n_input_history_ == filtered.input_delay + span
+    assert filtered.max_lag_ == max(filtered.n_output_lags, filtered.n_input_history_)
+    assert filtered.regressor_.n_features_in_ == filtered.n_network_inputs
+
+
+def test_filtered_model_learns_the_slow_system():
+    data = _slow_record(0)
+    model = NARXModel(1, 2, input_filters=(20.0,), filter_length=100, hidden_layer_size=4,
+                      predict_increment=True, max_nfev=60, solver="normal",
+                      random_state=0).fit(data)
+    test = _slow_record(1)
+    score = model.score_record(test.u, test.y)
+    without = NARXModel(1, 2, hidden_layer_size=4, predict_increment=True, max_nfev=60,
+                        solver="normal", random_state=0).fit(data)
+    base = without.score_record(test.u, test.y)
+    assert score["free_run"] < 0.05
+    assert score["free_run"] < 0.5 * base["free_run"]
+
+
+@pytest.mark.parametrize("N", [7, 25])
+@pytest.mark.parametrize("k", [300, 901])
+def test_filtered_predict_horizon_matches_simulation_and_finite_differences(filtered, N, k):
+    data = _slow_record(2)
+    u, y = np.ravel(data.u), np.ravel(data.y)
+    model = filtered
+    y_past, u_past = y[:k + 1], u[:k]
+    u_future = u[k:k + N] + 0.1
+    yhat, D = model.predict_horizon(y_past, u_past, u_future)
+    m = model.max_lag_
+    u_all = np.concatenate([u_past, u_future, [0.0]])
+    sim = model.simulate(u_all[k + 1 - m:], y_past[-m:])
+    np.testing.assert_allclose(yhat, sim[m:m + N], rtol=1e-12, atol=1e-12)
+    eps = 1e-6
+    fd = np.empty((N, N))
+    for j in range(N):
+        up, um = u_future.copy(), u_future.copy()
+        up[j] += eps
+        um[j] -= eps
+        fd[:, j] = (model.predict_horizon(y_past, u_past, up)[0]
+                    - model.predict_horizon(y_past, u_past, um)[0]) / (2 * eps)
+    np.testing.assert_allclose(D, fd, rtol=1e-6, atol=1e-9)
+    nk = model.input_delay
+    assert np.all(D[np.triu_indices(N, k=1 - nk)] == 0.0)
+
+
+def test_filtered_compiled_and_numpy_recursions_agree(filtered):
+    if horizon_kernel() is None:
+        pytest.skip("numba is not installed: only the numpy recursion runs")
+    data = _slow_record(3)
+    u, y = np.ravel(data.u), np.ravel(data.y)
+    for k in (250, 777):
+        context = filtered.prepare_horizon(y[:k + 1], u[:k], 9)
+        plan = u[k:k + 9] * 0.9
+        a, da = context.predict(plan)
+        b, db = context._predict_numpy(plan)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(da, db, rtol=1e-10, atol=1e-13)
+
+
+def test_filtered_k_step_agrees_with_predict_horizon(filtered):
+    data = _slow_record(4)
+    u, y = np.ravel(data.u), np.ravel(data.y)
+    k = 7
+    yk = filtered.predict_k_step(u, y, k)
+    for t in (400, 1001, 1499):
+        yh, _ = filtered.predict_horizon(y[:t - k + 1], u[:t - k], u[t - k:t])
+        assert yk[t] == pytest.approx(yh[-1], rel=1e-12)
+
+
+def test_filtered_save_load_round_trip_is_exact(tmp_path, filtered):
+    data = _slow_record(5)
+    u, y = np.ravel(data.u), np.ravel(data.y)
+    path = tmp_path / "filtered.npz"
+    filtered.save(path)
+    loaded = NARXModel.load(path)
+    assert loaded.input_filters == tuple(filtered.input_filters)
+    assert loaded.filter_length == filtered.filter_length
+    assert loaded.n_input_history_ == filtered.n_input_history_
+    assert loaded.max_lag_ == filtered.max_lag_
+    m = filtered.max_lag_
+    np.testing.assert_array_equal(loaded.simulate(u, y[:m]), filtered.simulate(u, y[:m]))
+    a = filtered.predict_horizon(y[:700], u[:699], u[699:706])
+    b = loaded.predict_horizon(y[:700], u[:699], u[699:706])
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_filtered_predict_horizon_needs_the_filters_history(filtered):
+    data = _slow_record(0)
+    H = filtered.n_input_history_
+    with pytest.raises(ValueError, match=f"n_input_history_ = {H}"):
+        filtered.predict_horizon(data.y[:10], data.u[:H - 1], data.u[H:H + 7])
+
+
+_u = np.repeat(np.random.default_rng(0).uniform(-1, 1, 50), 6)
+_y = np.convolve(_u, [0.0, 0.5, 0.3])[:_u.size]
+
+
+@pytest.mark.parametrize(("params", "error", "match"), [
+    ({"input_filters": ()}, ValueError, "`input_filters` must be None or a non-empty"),
+    ({"input_filters": "ab"}, ValueError, "`input_filters` must be None or a non-empty"),
+    ({"input_filters": (5.0, -1.0)}, ValueError, "`input_filters time constant` must be"),
+    ({"input_filters": (5.0, "x")}, TypeError, "`input_filters time constant` must be"),
+    ({"input_filters": (2.0,), "filter_length": 0}, ValueError, "`filter_length` must be"),
+    ({"input_filters": (2.0,), "filter_length": 2.5}, TypeError, "`filter_length` must be"),
+    ({"input_filters": (2.0,), "filter_length": 10_001}, ValueError,
+     "`filter_length` must be an integer 1 <= n <= 10000"),
+    ({"input_filters": (4000.0,)}, ValueError, "the default `filter_length`"),
+    ({"filter_length": 10}, ValueError, "`filter_length` is only used with"),
+    ({"input_filters": (2.0,), "filter_length": 9_999, "input_delay": 2}, ValueError,
+     "the input history"),
+    ({"input_filters": (2.0,), "loss": "k_step"}, ValueError,
+     "`input_filters` need loss='one_step'"),
+    ({"input_filters": (2.0,), "early_stopping": True, "validation_metric": "free_run"},
+     ValueError, "`input_filters` need loss='one_step'"),
+])
+def test_bad_input_filters_raise(params, error, match):
+    with pytest.raises(error, match=match):
+        NARXModel(**params).fit(_u, _y, dt=1.0)
