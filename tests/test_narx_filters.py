@@ -211,3 +211,45 @@ _y = np.convolve(_u, [0.0, 0.5, 0.3])[:_u.size]
 def test_bad_input_filters_raise(params, error, match):
     with pytest.raises(error, match=match):
         NARXModel(**params).fit(_u, _y, dt=1.0)
+
+
+# ------------------------------------------------------- several initialisations
+@pytest.mark.parametrize(("seed", "params"), [
+    (0, {"n_output_lags": 1, "n_input_lags": 2, "input_filters": (20.0,),
+         "filter_length": 100, "predict_increment": True}),
+    (1, {"n_output_lags": 2, "n_input_lags": 2}),
+])
+def test_n_init_keeps_the_initialisation_with_the_best_free_run(seed, params):
+    data = _slow_record(seed, n_samples=800)
+    u, y = np.ravel(data.u), np.ravel(data.y)
+    common = {**params, "hidden_layer_size": 3, "max_nfev": 15, "solver": "normal"}
+    multi = NARXModel(**common, n_init=3, random_state=5).fit(data)
+    singles = [NARXModel(**common, random_state=5 + i).fit(data) for i in range(3)]
+    m = multi.max_lag_
+    # truth: each single model's free run of the (one-segment) training record
+    free = [float(np.sqrt(np.mean((s.simulate(u, y[:m])[m:] - y[m:]) ** 2)) / np.std(y[m:]))
+            for s in singles]
+    np.testing.assert_allclose(multi.init_scores_, free, rtol=1e-12)
+    chosen = singles[int(np.argmin(free))]
+    np.testing.assert_array_equal(multi.simulate(u, y[:m]), chosen.simulate(u, y[:m]))
+    np.testing.assert_array_equal(multi.predict_horizon(y[:400], u[:399], u[399:406])[0],
+                                  chosen.predict_horizon(y[:400], u[:399], u[399:406])[0])
+
+
+def test_n_init_one_is_the_plain_fit():
+    data = _slow_record(2, n_samples=600)
+    u, y = np.ravel(data.u), np.ravel(data.y)
+    a = NARXModel(hidden_layer_size=3, max_nfev=10, random_state=1).fit(data)
+    b = NARXModel(hidden_layer_size=3, max_nfev=10, random_state=1, n_init=1).fit(data)
+    np.testing.assert_array_equal(a.simulate(u, y[:2]), b.simulate(u, y[:2]))
+    assert b.init_scores_.size == 0
+
+
+@pytest.mark.parametrize(("n_init", "error", "match"), [
+    (0, ValueError, "`n_init` must be an integer >= 1"),
+    (101, ValueError, "`n_init` must be an integer 1 <= n <= 100"),
+    (2.0, TypeError, "`n_init` must be an integer"),
+])
+def test_bad_n_init_raises(n_init, error, match):
+    with pytest.raises(error, match=match):
+        NARXModel(n_init=n_init).fit(_u, _y, dt=1.0)

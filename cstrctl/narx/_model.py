@@ -12,6 +12,7 @@ save/load (:mod:`cstrctl.narx._io`) and the conversion to a python-control syste
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from cstrctl.narx._rollout import rollout
 from cstrctl.narx._training import fit_multistep
 
 __all__ = ["MAX_HORIZON", "NARXModel", "nrmse"]
+
+#: Largest ``n_init`` (each initialisation is a full training).
+MAX_INIT = 100
 
 #: Largest ``horizon`` of the multi-step losses (the control model uses 25; the
 #: sensitivities of a window grow with horizon x parameters).
@@ -155,6 +159,13 @@ class NARXModel(BaseEstimator):
     filter_length : int, optional
         Length of the filters' kernels (samples, at most ``MAX_LAG``); default
         ``ceil(3 * max(input_filters))``. It is part of the input history.
+    n_init : int, default=1
+        Initialisations trained (``random_state``, ``random_state + 1``, ... for an int
+        seed), at most 100; the one kept has the smallest free-run (simulation) NRMSE
+        over the validation block with ``early_stopping``, else over the training
+        record, each continuous part simulated from its measured initial outputs. A
+        one-step fit's free run swings with the initial weights; this picks by what the
+        controller and the validation use.
     random_state : int, RandomState instance or None, default=None
         Seeds the initial weights.
 
@@ -176,6 +187,8 @@ class NARXModel(BaseEstimator):
         Result of the last LM stage (multi-step if ``loss != 'one_step'``).
     n_train_samples_ : int
         Samples (at ``dt_``) used for training, validation block excluded.
+    init_scores_ : ndarray, shape (n_init,) or (0,)
+        The free-run NRMSE of each initialisation (empty for ``n_init = 1``).
 
     Examples
     --------
@@ -196,7 +209,7 @@ class NARXModel(BaseEstimator):
                  max_nfev=200, multistep_max_nfev=100, tol=1e-8, early_stopping=False,
                  validation_fraction=0.25, n_iter_no_change=10, validation_metric="loss",
                  difference_inputs=False, predict_increment=False, solver="minpack",
-                 input_blocks=None, input_filters=None, filter_length=None,
+                 input_blocks=None, input_filters=None, filter_length=None, n_init=1,
                  random_state=None):
         self.n_output_lags = n_output_lags
         self.n_input_lags = n_input_lags
@@ -222,6 +235,7 @@ class NARXModel(BaseEstimator):
         self.input_blocks = input_blocks
         self.input_filters = input_filters
         self.filter_length = filter_length
+        self.n_init = n_init
         self.random_state = random_state
 
     # ---------------------------------------------------------------- fitting
@@ -288,6 +302,7 @@ class NARXModel(BaseEstimator):
                              "validation_metric='free_run' (the multi-step training does "
                              f"not form the filtered inputs yet); got loss={self.loss!r}, "
                              f"validation_metric={self.validation_metric!r}.")
+        check_int("n_init", self.n_init, minimum=1, maximum=MAX_INIT)
         self._make_regressor(early_stopping=self.early_stopping)._check_params()
         return na, nb, nk
 
@@ -349,7 +364,64 @@ class NARXModel(BaseEstimator):
         if transform is not None:
             X = X @ transform
         n_tr_rows = int(np.sum(rows_t < n_tr))
-        reg = self._make_regressor(early_stopping=False)
+        self.dt_ = float(data_dt * m)
+        self.data_dt_ = float(data_dt)
+        self.max_lag_ = max_lag
+        self.n_input_history_ = nk + _raw_span(nb, blocks, filters)
+        self.n_train_samples_ = int(n_tr)
+        best = None
+        scores = []
+        for seed in self._init_seeds():
+            result = self._fit_once(seed, X, target, n_tr_rows, n_val, u, y, n_tr, seg,
+                                    model_level, h)
+            if self.n_init == 1:
+                best = (0.0, self.regressor_, result)
+                break
+            # the simulation error of the validation block, or of the training record
+            lo, hi = (n_tr, y.size) if n_val else (0, n_tr)
+            score = self._segment_free_run(u, y, seg, lo, hi)
+            scores.append(score)
+            if best is None or score < best[0]:
+                best = (score, self.regressor_, result)
+        _, self.regressor_, result = best
+        self.__dict__.pop("_horizon_cache", None)
+        self.init_scores_ = np.array(scores)
+        self.optimize_result_ = result
+        return self
+
+    def _init_seeds(self):
+        """``random_state`` of each initialisation: ``r, r + 1, ...`` for an int ``r``."""
+        n = check_int("n_init", self.n_init, minimum=1, maximum=MAX_INIT)
+        r = self.random_state
+        if isinstance(r, numbers.Integral) and not isinstance(r, bool):
+            return [int(r) + i for i in range(n)]
+        return [r] * n  # a RandomState advances, None draws fresh weights
+
+    def _segment_free_run(self, u, y, seg, lo, hi):
+        """Free-run NRMSE over samples ``[lo, hi)``, each continuous part simulated from
+        its measured initial outputs (NaN-free: a diverging run scores ``inf``)."""
+        starts = np.unique(seg[0][lo:hi])
+        err, ref = [], []
+        m = self.max_lag_
+        for a in starts:
+            a0, b = max(int(a), lo), min(int(seg[1][a]), hi)
+            if b - a0 <= m:
+                continue
+            with np.errstate(all="ignore"):
+                sim = self.simulate(u[a0:b], y[a0:a0 + m])
+            err.append(sim[m:] - y[a0 + m:b])
+            ref.append(y[a0 + m:b])
+        if not err:
+            return np.inf
+        e, r = np.concatenate(err), np.concatenate(ref)
+        score = float(np.sqrt(np.mean(e * e)) / np.std(r))
+        return score if np.isfinite(score) else np.inf
+
+    def _fit_once(self, seed, X, target, n_tr_rows, n_val, u, y, n_tr, seg, model_level, h):
+        """One initialisation's training; sets ``regressor_``, returns the LM result."""
+        multi = self.loss != "one_step"
+        max_lag = self.max_lag_
+        reg = self._make_regressor(early_stopping=False).set_params(random_state=seed)
         if model_level and not multi:
             reg.set_params(max_nfev=0)  # MLP init only; LM below
         elif n_val and not multi:
@@ -367,13 +439,7 @@ class NARXModel(BaseEstimator):
             result = fit_multistep(self, u, y, n_tr, max_lag, seg, h, self.multistep_max_nfev)
         elif model_level and self.max_nfev:
             result = fit_multistep(self, u, y, n_tr, max_lag, seg, 1, self.max_nfev)
-        self.dt_ = float(data_dt * m)
-        self.data_dt_ = float(data_dt)
-        self.max_lag_ = max_lag
-        self.n_input_history_ = nk + _raw_span(nb, blocks, filters)
-        self.optimize_result_ = result
-        self.n_train_samples_ = int(n_tr)
-        return self
+        return result
 
     # ------------------------------------------------------------- prediction
     def _fitted_net(self):
