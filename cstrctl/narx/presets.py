@@ -6,6 +6,9 @@
   a 5-s model with 200 s of input memory.
 - :data:`CONTROL_PARAMS`, :data:`CONTROL_DATA`, :func:`fit_control_model`: the NNMPC's
   prediction model at the controller's 0.2 s.
+- :data:`FILTER_PARAMS`: an alternative control model at 0.2 s whose input memory is a
+  bank of low-pass filters of ``u`` (it simulates better, see its comment; not the
+  default).
 
 What they give on the 2000-sample seed-1 test record is printed by
 ``python benchmarks/bench_narx.py``: the paper's structure predicts one step well but
@@ -19,7 +22,8 @@ from __future__ import annotations
 from cstrctl.data import IdentificationConfig, concatenate_records, generate_identification_data
 from cstrctl.narx._model import NARXModel
 
-__all__ = ["BEST_DATA", "BEST_PARAMS", "CONTROL_DATA", "CONTROL_PARAMS", "PAPER_PARAMS",
+__all__ = ["BEST_DATA", "BEST_PARAMS", "CONTROL_DATA", "CONTROL_PARAMS", "FILTER_PARAMS",
+           "PAPER_PARAMS",
            "fit_best_model", "fit_control_model", "fit_paper_model"]
 
 
@@ -100,6 +104,23 @@ CONTROL_PARAMS = {"n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
                   "predict_increment": True, "loss": "k_step", "horizon": 25,
                   "window_stride": 25, "max_nfev": 100, "multistep_max_nfev": 60,
                   "solver": "normal"}
+
+#: Alternative control model (``fit_control_model(**FILTER_PARAMS)`` with
+#: ``input_blocks=None``; the workflow's ``[models.control]`` cannot unset
+#: ``input_blocks`` yet): 1 output lag, 2 input lags and four first-order low-pass
+#: filters of ``u`` with time constants 20, 50, 100 and 200 s (100-1000 samples of
+#: 0.2 s) over a 400-s kernel, 9-7-1 tanh predicting the increment, one-step LM only,
+#: three initialisations kept by the free run of the training record. Why: the filters
+#: carry the slow level ``h`` in four regressors, so with one output lag the model has
+#: to simulate ``h`` from the inputs instead of reading it from the output's slope; a
+#: one-step fit then free-runs at 0.06-0.12 NRMSE on the seed-1 test record for some
+#: initial weights and 0.3-1.5 for others (hence ``n_init``). Measured in
+#: ``benchmarks/bench_control_model.py``; its closed loop is not yet as good as
+#: :data:`CONTROL_PARAMS`' (the note of issue 10).
+FILTER_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
+                 "input_filters": (100.0, 250.0, 500.0, 1000.0), "filter_length": 2000,
+                 "hidden_layer_size": 7, "activation": "tanh", "predict_increment": True,
+                 "loss": "one_step", "max_nfev": 100, "solver": "normal", "n_init": 3}
 
 #: Training records of :func:`fit_control_model` (each passed to ``IdentificationConfig``,
 #: concatenated as separate segments): MATLAB's 8000 samples (holds 5-20 s) and 50000

@@ -1,0 +1,96 @@
+"""The control model over data seeds and settings (issue 10, items 1-2): does it simulate,
+and is its NNMPC within 1-2 % of the ideal NMPC?
+
+For each recipe, setting (the default run, ``--quick``) and data seed ``s``: the run's
+records with ``data.seed = s`` and ``control_data.seed = 10 + 2 s``
+(:func:`cstrctl.workflow.stages.control_records`: the identification record and the
+long-hold record as two segments), the model fitted on them, scored on the run's test
+record (seed 1: free-run NRMSE, 7-step NRMSE and its ratio to persistence's) and put in
+the run's NNMPC on ``steps`` and ``matlab-demo`` (IAE, gap to the ideal NMPC of the same
+setting). Recipes: ``control`` = the workflow's ``[models.control]``
+(:data:`cstrctl.narx.CONTROL_PARAMS`), ``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`.
+
+Run from the repository root (one row is one fit, 20-200 s on a loaded 2-core machine)::
+
+    nice python benchmarks/bench_control_model.py                        # everything
+    nice python benchmarks/bench_control_model.py --recipes filters --settings default \\
+        --seeds 0 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+
+from cstrctl import CSTR
+from cstrctl.narx import FILTER_PARAMS, NARXModel
+from cstrctl.simulation import run_closed_loop
+from cstrctl.workflow import RunConfig
+from cstrctl.workflow.stages import control_records, make_controllers, make_record, make_scenarios
+
+SCENARIOS = ("steps", "matlab-demo")
+
+
+def recipe_params(config, recipe):
+    """NARXModel parameters of a recipe in a run's configuration."""
+    if recipe == "control":
+        return dict(config.models.control.params)
+    return dict(FILTER_PARAMS)
+
+
+def run_row(config, recipe, plant, ideal):
+    """Fit, score and close the loop for one configuration; returns the row's figures."""
+    data = make_record(config, "data")
+    train, _ = control_records(config, data)
+    test = make_record(config, "test_data")
+    start = time.perf_counter()
+    cpu = time.process_time()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = NARXModel(**recipe_params(config, recipe)).fit(train)
+    row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu}
+    s = model.score_record(np.ravel(test.u), np.ravel(test.y), k=7)
+    row.update(free=s["free_run"], k7=s["k_step"], ratio=s["k_step"] / s["persistence_k_step"])
+    scenarios = make_scenarios(config.replace(scenarios={"names": SCENARIOS}), plant)
+    factory = make_controllers(config, plant, {config.models.nnmpc: model})["nnmpc"]
+    for name in SCENARIOS:
+        m = run_closed_loop(plant, factory(), scenarios[name]).metrics()
+        row[name] = (m.iae, 100.0 * (m.iae / ideal[name] - 1.0), int(m.n_failed))
+    return row
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--recipes", nargs="+", default=["control", "filters"],
+                        choices=["control", "filters"])
+    parser.add_argument("--settings", nargs="+", default=["default", "quick"],
+                        choices=["default", "quick"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    args = parser.parse_args(argv)
+    plant = CSTR()
+    print("recipe   setting  seed  fit s (cpu)  free-run  7-step (/pers)   "
+          + "   ".join(f"{n} IAE (gap %)" for n in SCENARIOS), flush=True)
+    for setting in args.settings:
+        base = RunConfig() if setting == "default" else RunConfig().quick()
+        scenarios = make_scenarios(base.replace(scenarios={"names": SCENARIOS}), plant)
+        ideal = {name: run_closed_loop(plant, make_controllers(base, plant, {})["nmpc"](),
+                                       scenarios[name]).metrics().iae for name in SCENARIOS}
+        print(f"ideal NMPC, {setting}: " + ", ".join(f"{n} {v:.3f}" for n, v in ideal.items()),
+              flush=True)
+        for recipe in args.recipes:
+            for seed in args.seeds:
+                config = base.replace(data={"seed": seed},
+                                      control_data={"seed": 10 + 2 * seed})
+                r = run_row(config, recipe, plant, ideal)
+                cl = "   ".join(
+                    f"{r[n][0]:8.3f} ({r[n][1]:+6.2f}"
+                    + (f", fail {r[n][2]})" if r[n][2] else ")") for n in SCENARIOS)
+                print(f"{recipe:8} {setting:8} {seed:4d}  {r['fit_s']:5.1f} ({r['fit_cpu']:4.0f})"
+                      f"  {r['free']:8.4f}  {r['k7']:.4f} ({r['ratio']:.3f})   {cl}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
