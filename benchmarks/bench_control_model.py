@@ -14,7 +14,7 @@ Run from the repository root (one row is one fit, 20-200 s on a loaded 2-core ma
 
     nice python benchmarks/bench_control_model.py                        # everything
     nice python benchmarks/bench_control_model.py --recipes filters --settings default \\
-        --seeds 0 1
+        --seeds 0 1 --hold-max 500
 """
 
 from __future__ import annotations
@@ -69,6 +69,8 @@ def main(argv=None):
     parser.add_argument("--settings", nargs="+", default=["default", "quick"],
                         choices=["default", "quick"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--hold-max", type=float, default=None,
+                        help="longest hold of the long-hold records (s; the run's: 100)")
     args = parser.parse_args(argv)
     plant = CSTR()
     print("recipe   setting  seed  fit s (cpu)  free-run  7-step (/pers)   "
@@ -82,8 +84,10 @@ def main(argv=None):
               flush=True)
         for recipe in args.recipes:
             for seed in args.seeds:
-                config = base.replace(data={"seed": seed},
-                                      control_data={"seed": 10 + 2 * seed})
+                long_hold = {"seed": 10 + 2 * seed}
+                if args.hold_max is not None:
+                    long_hold["hold_max"] = args.hold_max
+                config = base.replace(data={"seed": seed}, control_data=long_hold)
                 r = run_row(config, recipe, plant, ideal)
                 cl = "   ".join(
                     f"{r[n][0]:8.3f} ({r[n][1]:+6.2f}"
