@@ -105,18 +105,19 @@ CONTROL_PARAMS = {"n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
                   "window_stride": 25, "max_nfev": 100, "multistep_max_nfev": 60,
                   "solver": "normal"}
 
-#: Alternative control model (``fit_control_model(**FILTER_PARAMS)`` with
-#: ``input_blocks=None``; the workflow's ``[models.control]`` cannot unset
-#: ``input_blocks`` yet): 1 output lag, 2 input lags and four first-order low-pass
-#: filters of ``u`` with time constants 20, 50, 100 and 200 s (100-1000 samples of
-#: 0.2 s) over a 400-s kernel, 9-7-1 tanh predicting the increment, one-step LM only,
-#: three initialisations kept by the free run of the training record. Why: the filters
-#: carry the slow level ``h`` in four regressors, so with one output lag the model has
-#: to simulate ``h`` from the inputs instead of reading it from the output's slope; a
-#: one-step fit then free-runs at 0.06-0.12 NRMSE on the seed-1 test record for some
-#: initial weights and 0.3-1.5 for others (hence ``n_init``). Measured in
-#: ``benchmarks/bench_control_model.py``; its closed loop is not yet as good as
-#: :data:`CONTROL_PARAMS`' (the note of issue 10).
+#: Alternative control model, NOT the default (``NARXModel(**FILTER_PARAMS)``; the
+#: workflow's ``[models.control]`` cannot unset ``input_blocks`` yet): 1 output lag, 2
+#: input lags and four first-order low-pass filters of ``u`` with time constants 20, 50,
+#: 100 and 200 s (100-1000 samples of 0.2 s) over a 400-s kernel, 9-7-1 tanh predicting
+#: the increment, one-step LM only, three initialisations kept by the free run of the
+#: training record. Why: the filters carry the slow level ``h`` in four regressors, so
+#: with one output lag the model simulates ``h`` from the inputs instead of reading it
+#: from the output's slope. Measured (``benchmarks/bench_control_model.py``, issue 10):
+#: free runs of 0.06-0.12 NRMSE on the seed-1 test record for some data seeds and
+#: initial weights, 0.2-1.8 for others, and a closed loop that is worse than
+#: :data:`CONTROL_PARAMS`' where the NNMPC holds ``u`` still (the filters then sit on
+#: their diagonal, all equal to ``u``, which the training records with holds <= 100 s
+#: rarely visit: the model's steady-state map is wrong there).
 FILTER_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
                  "input_filters": (100.0, 250.0, 500.0, 1000.0), "filter_length": 2000,
                  "hidden_layer_size": 7, "activation": "tanh", "predict_increment": True,
