@@ -38,7 +38,9 @@ def recipe_params(config, recipe):
     """NARXModel parameters of a recipe in a run's configuration."""
     if recipe == "control":
         return dict(config.models.control.params)
-    return dict(FILTER_PARAMS)
+    # the run's seed of the control model's initial weights (FILTER_PARAMS has none)
+    return {**FILTER_PARAMS,
+            "random_state": config.models.control.params.get("random_state", 0)}
 
 
 def run_row(config, recipe, plant, ideal):
