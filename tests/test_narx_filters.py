@@ -46,6 +46,7 @@ def test_filter_weights_are_normalised_exponentials(taus, length):
 
 def test_default_filter_length_is_three_time_constants():
     assert _check_filters((4.0, 10.2))[1] == 31
+    assert _check_filters(None, 50) is None  # the length is ignored without filters
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -200,7 +201,6 @@ _y = np.convolve(_u, [0.0, 0.5, 0.3])[:_u.size]
     ({"input_filters": (2.0,), "filter_length": 10_001}, ValueError,
      "`filter_length` must be an integer 1 <= n <= 10000"),
     ({"input_filters": (4000.0,)}, ValueError, "the default `filter_length`"),
-    ({"filter_length": 10}, ValueError, "`filter_length` is only used with"),
     ({"input_filters": (2.0,), "filter_length": 9_999, "input_delay": 2}, ValueError,
      "the input history"),
     ({"input_filters": (2.0,), "loss": "k_step"}, ValueError,

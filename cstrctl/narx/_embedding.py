@@ -64,10 +64,7 @@ def _check_filters(input_filters, filter_length=None):
     ``exp(-3)`` = 5 % of an untruncated filter's weight, renormalised away).
     """
     if input_filters is None:
-        if filter_length is not None:
-            raise ValueError("`filter_length` is only used with `input_filters`; got "
-                             f"filter_length = {filter_length!r} without filters.")
-        return None
+        return None  # filter_length is ignored without filters (as the NARXModel says)
     if isinstance(input_filters, str | bytes) or not hasattr(input_filters, "__len__") \
             or len(input_filters) == 0:
         raise ValueError("`input_filters` must be None or a non-empty sequence of time "

@@ -158,7 +158,8 @@ class NARXModel(BaseEstimator):
         form them yet).
     filter_length : int, optional
         Length of the filters' kernels (samples, at most ``MAX_LAG``); default
-        ``ceil(3 * max(input_filters))``. It is part of the input history.
+        ``ceil(3 * max(input_filters))``. It is part of the input history; ignored
+        without ``input_filters``.
     n_init : int, default=1
         Initialisations trained (``random_state``, ``random_state + 1``, ... for an int
         seed), at most 100; the one kept has the smallest free-run (simulation) NRMSE
