@@ -17,6 +17,7 @@ from cstrctl.narx._embedding import (
     input_features,
 )
 from cstrctl.narx._kernel import horizon_kernel
+from cstrctl.narx._rollout import rollout
 
 # the small fits stop at their evaluation budget on purpose
 pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
@@ -98,6 +99,11 @@ def test_filtered_model_structure(filtered):
     assert filtered.regressor_.n_features_in_ == filtered.n_network_inputs
 
 
+def test_initial_samples_from_the_parameters_equal_the_fitted_max_lag(filtered):
+    unfitted = NARXModel(**{k: v for k, v in filtered.get_params().items()})
+    assert unfitted.n_initial_samples == filtered.max_lag_
+
+
 def test_filtered_model_learns_the_slow_system():
     data = _slow_record(0)
     model = NARXModel(1, 2, input_filters=(20.0,), filter_length=100, hidden_layer_size=4,
@@ -110,6 +116,49 @@ def test_filtered_model_learns_the_slow_system():
     base = without.score_record(test.u, test.y)
     assert score["free_run"] < 0.05
     assert score["free_run"] < 0.5 * base["free_run"]
+
+
+def test_filtered_multistep_sensitivities_match_finite_differences(filtered):
+    data = _slow_record(2)
+    u, y = np.ravel(data.u), np.ravel(data.y)
+    net = filtered._fitted_net()
+    U = input_features(u, filtered.n_input_lags, filtered.input_delay,
+                       filtered._blocks(), filtered._filters())
+    starts = np.array([filtered.max_lag_ + 3, 700, 1201])
+    na = filtered.n_output_lags
+    _, S = rollout(net, y, U, starts, 6, na, sensitivities=True)
+    eps = 1e-6
+    for j in range(0, net.theta.size, 2):
+        tp, tm = net.theta.copy(), net.theta.copy()
+        tp[j] += eps
+        tm[j] -= eps
+        fp, _ = rollout(net.with_theta(tp), y, U, starts, 6, na)
+        fm, _ = rollout(net.with_theta(tm), y, U, starts, 6, na)
+        np.testing.assert_allclose(S[:, :, j], (fp - fm) / (2 * eps), rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("loss", ["k_step", "free_run"])
+def test_multistep_training_of_a_filtered_model_lowers_its_multistep_error(loss):
+    data, test = _slow_record(3), _slow_record(4)
+    common = {"n_output_lags": 1, "n_input_lags": 2, "input_filters": (20.0,),
+              "filter_length": 100, "hidden_layer_size": 3, "max_nfev": 8,
+              "random_state": 0, "solver": "normal"}
+    one = NARXModel(**common).fit(data)
+    multi = NARXModel(**common, loss=loss, horizon=20, window_stride=5,
+                      multistep_max_nfev=30).fit(data)
+    assert multi.optimize_result_.n_iter > 0
+    k = 20
+    assert (multi.score_record(test.u, test.y, k=k)["k_step"]
+            < one.score_record(test.u, test.y, k=k)["k_step"])
+
+
+def test_filtered_model_early_stopped_on_free_run():
+    model = NARXModel(1, 2, input_filters=(20.0,), filter_length=100, hidden_layer_size=3,
+                      max_nfev=20, early_stopping=True, validation_metric="free_run",
+                      n_iter_no_change=3, random_state=0).fit(_slow_record(5))
+    res = model.optimize_result_
+    assert res.validation_loss.size >= 1
+    assert res.validation_loss[res.best_iter] == pytest.approx(res.validation_loss.min())
 
 
 @pytest.mark.parametrize("N", [7, 25])
@@ -203,10 +252,6 @@ _y = np.convolve(_u, [0.0, 0.5, 0.3])[:_u.size]
     ({"input_filters": (4000.0,)}, ValueError, "the default `filter_length`"),
     ({"input_filters": (2.0,), "filter_length": 9_999, "input_delay": 2}, ValueError,
      "the input history"),
-    ({"input_filters": (2.0,), "loss": "k_step"}, ValueError,
-     "`input_filters` need loss='one_step'"),
-    ({"input_filters": (2.0,), "early_stopping": True, "validation_metric": "free_run"},
-     ValueError, "`input_filters` need loss='one_step'"),
 ])
 def test_bad_input_filters_raise(params, error, match):
     with pytest.raises(error, match=match):

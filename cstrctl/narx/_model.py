@@ -153,9 +153,7 @@ class NARXModel(BaseEstimator):
         regressors that weighs the recent past most. Each is a normalised exponential
         FIR kernel over the ``filter_length`` most recent raw inputs (a fixed linear map
         of the input history, as the block means: see
-        :func:`cstrctl.narx._embedding.filter_weights`). Only with ``loss='one_step'``
-        and without ``validation_metric='free_run'`` (the multi-step training does not
-        form them yet).
+        :func:`cstrctl.narx._embedding.filter_weights`), with every loss.
     filter_length : int, optional
         Length of the filters' kernels (samples, at most ``MAX_LAG``); default
         ``ceil(3 * max(input_filters))``. It is part of the input history; ignored
@@ -253,6 +251,13 @@ class NARXModel(BaseEstimator):
                 + (len(filters[0]) if filters else 0))
 
     @property
+    def n_initial_samples(self):
+        """Samples (at the model's sample time) before the first prediction: ``max_lag_``
+        from the parameters alone, before any fit."""
+        return _max_lag(self.n_output_lags, self.n_input_lags, self.input_delay,
+                        self._blocks(), self._filters())
+
+    @property
     def n_network_inputs(self):
         """Inputs of the network: output lags, input lags, block means, filtered inputs."""
         return self._n_inputs()
@@ -297,12 +302,6 @@ class NARXModel(BaseEstimator):
                 raise TypeError(f"`{name}` must be a bool; got {getattr(self, name)!r}.")
         filters = self._filters()
         _check_history(nb, nk, self._blocks(), filters)
-        if filters and (self.loss != "one_step" or (self.early_stopping
-                                                    and self.validation_metric == "free_run")):
-            raise ValueError("`input_filters` need loss='one_step' without "
-                             "validation_metric='free_run' (the multi-step training does "
-                             f"not form the filtered inputs yet); got loss={self.loss!r}, "
-                             f"validation_metric={self.validation_metric!r}.")
         check_int("n_init", self.n_init, minimum=1, maximum=MAX_INIT)
         self._make_regressor(early_stopping=self.early_stopping)._check_params()
         return na, nb, nk

@@ -67,7 +67,8 @@ def fit_multistep(model, u, y, n_tr, max_lag, seg, h, max_nfev):
     """
     na = model.n_output_lags
     net0 = model._fitted_net()
-    U = input_features(u, model.n_input_lags, model.input_delay, model._blocks())
+    U = input_features(u, model.n_input_lags, model.input_delay, model._blocks(),
+                       model._filters())
     starts = _windows(model, 0, n_tr, max_lag, seg, h)
     if starts.size == 0:
         raise ValueError(f"too few samples: no window of horizon {h} fits in a "

@@ -16,7 +16,6 @@ controller (``data.dt``) and the controllers' input bounds (the plant's).
 from __future__ import annotations
 
 import dataclasses
-import numbers
 import os
 import tomllib
 import typing
@@ -25,7 +24,7 @@ from dataclasses import dataclass, field
 
 from cstrctl.controllers import LinearMPCConfig, MPCConfig, NMPCConfig, NNMPCConfig
 from cstrctl.data import IdentificationConfig
-from cstrctl.narx import BEST_DATA, CONTROL_DATA
+from cstrctl.narx import BEST_DATA, CONTROL_DATA, NARXModel
 from cstrctl.plant import CSTR, CSTRParams
 from cstrctl.simulation import Scenario
 from cstrctl.validation import min_residuals
@@ -133,14 +132,7 @@ SECTIONS = {
 
 def _max_lag(params):
     """Initial samples a model with these (resolved) NARXModel parameters needs."""
-    blocks = params["input_blocks"]
-    if blocks is None:
-        span = 0
-    else:
-        groups = (blocks,) if isinstance(blocks[0], numbers.Integral) else blocks
-        span = sum(n * length for n, length in groups)
-    return max(params["n_output_lags"],
-               params["n_input_lags"] + params["input_delay"] + span)
+    return NARXModel(**params).n_initial_samples
 
 
 def _no_reference(n_samples, dt, rng=None):  # pragma: no cover - never drawn
