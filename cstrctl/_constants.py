@@ -39,8 +39,8 @@ METHODS = ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab")
 #: The optimiser every MPC, configuration and command uses unless told otherwise.
 DEFAULT_METHOD = "gauss-newton"
 
-#: Output-bias corrections of the NNMPC; the first is the default.
-BIAS_CORRECTIONS = ("none", "one-step", "parallel")
+#: Output-bias corrections of the NNMPC (its default, ``'kalman'``, is set in NNMPCConfig).
+BIAS_CORRECTIONS = ("none", "one-step", "parallel", "kalman")
 
 #: Identified NARX models of a run (:mod:`cstrctl.narx.presets`).
 MODEL_PRESETS = ("paper", "best", "control")

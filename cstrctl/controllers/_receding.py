@@ -77,6 +77,32 @@ class RecedingHorizonMixin:
 
     _preview = None
     _plan = None
+    _guard = None     # a PeakGuard, or None (peak_margin=None)
+    _u_cap = None     # the guard's input limit for this step
+
+    @property
+    def n_setpoint_limited(self):
+        """Steps since the last reset whose setpoint was above the reachable maximum the
+        controller estimates and was limited to it (``peak_margin``)."""
+        return 0 if self._guard is None else self._guard.n_limited
+
+    @property
+    def setpoint_limit(self):
+        """The reachable maximum (minus the margin) the last step used (inf if none)."""
+        return float("inf") if self._guard is None else self._guard.limit
+
+    def _limit_reference(self, r, offset):
+        """The setpoint limited to the guard's reachable maximum; sets the input cap."""
+        if self._guard is None:
+            self._u_cap = None
+            return r
+        r, self._u_cap = self._guard.apply(r, offset)
+        return r
+
+    def _reset_guard(self):
+        self._u_cap = None
+        if self._guard is not None:
+            self._guard.reset()
 
     def set_preview(self, r_future):
         """Give the reference over the next step's horizon, ``r(k+1), ..., r(k+N2)``.
@@ -201,6 +227,8 @@ class PredictiveController(RecedingHorizonMixin, Controller):
             reach = c.du_max * np.arange(1, c.Nu + 1)
             lb = np.maximum(lb, u_prev - reach)
             ub = np.minimum(ub, u_prev + reach)
+        if self._u_cap is not None:  # the peak guard's input limit, never below lb
+            ub = np.maximum(np.minimum(ub, self._u_cap), lb)
         return lb, ub
 
     def _warm_start(self, u_prev, lb, ub):

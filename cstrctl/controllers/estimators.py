@@ -3,8 +3,9 @@
 - :class:`DisturbanceKalmanFilter`: the linear MPC's steady-state Kalman filter on the
   linearised plant augmented with a constant output disturbance ``d``; it makes the
   linear MPC offset-free from the Cb measurement alone.
-- :class:`NoBias`, :class:`OneStepBias`, :class:`ParallelModelBias`: the NNMPC's
-  output-bias corrections ``'none'``, ``'one-step'`` and ``'parallel'`` (see
+- :class:`NoBias`, :class:`OneStepBias`, :class:`ParallelModelBias`,
+  :class:`ModelKalmanFilter`: the NNMPC's output-bias corrections ``'none'``,
+  ``'one-step'``, ``'parallel'`` and ``'kalman'`` (see
   :class:`~cstrctl.controllers.NNMPCConfig`), a constant ``d`` added to every prediction.
 
 Each estimator is reset at the start of a run, corrected with each measurement and
@@ -18,8 +19,8 @@ import numpy as np
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl.controllers._history import push
 
-__all__ = ["DisturbanceKalmanFilter", "NoBias", "OneStepBias", "ParallelModelBias",
-           "bias_estimator"]
+__all__ = ["DisturbanceKalmanFilter", "ModelKalmanFilter", "NoBias", "OneStepBias",
+           "ParallelModelBias", "bias_estimator", "random_walk_gains"]
 
 
 class DisturbanceKalmanFilter:
@@ -316,21 +317,105 @@ class ParallelModelBias(OneStepBias):
         push(self.y_model, self.y_next)
 
 
-def bias_estimator(mode, model, n_output_lags):
+def random_walk_gains(state_noise, disturbance_noise, measurement_noise):
+    """Steady-state Kalman gains of ``y = s + d + v`` with ``s`` and ``d`` random walks.
+
+    Parameters
+    ----------
+    state_noise : float
+        Variance per sample of the random walk of the model-output correction ``s``.
+    disturbance_noise : float
+        Variance per sample of the random walk of the output disturbance ``d``.
+    measurement_noise : float
+        Variance of the measurement noise ``v``.
+
+    Returns
+    -------
+    tuple of float
+        ``(state_gain, disturbance_gain)``, the share of the innovation added to ``s`` and
+        to ``d``.
+
+    Notes
+    -----
+    Only ``s + d`` is observed; it is a random walk of variance ``q = q_s + q_d``, whose
+    scalar Riccati equation ``p^2 - q p - q r = 0`` gives the prior variance
+    ``p = (q + sqrt(q^2 + 4 q r)) / 2`` and the gain ``K = p / (p + r)``. The innovation
+    is shared in proportion to the variances: ``K q_s / q`` to ``s``, ``K q_d / q`` to
+    ``d``.
+    """
+    q = state_noise + disturbance_noise
+    p = 0.5 * (q + np.sqrt(q * q + 4.0 * q * measurement_noise))
+    gain = p / (p + measurement_noise)
+    return gain * state_noise / q, gain * disturbance_noise / q
+
+
+class ModelKalmanFilter(ParallelModelBias):
+    """``'kalman'``: the model in free run, corrected by a filter of the measurement noise.
+
+    The state is the model's output history ``y_model`` (the noise-free output the model
+    explains) and an output disturbance ``d``. Each measurement corrects the newest
+    model output by ``state_gain`` times the innovation ``e = y - (y_model + d)`` and
+    ``d`` by ``disturbance_gain`` times it; the model then runs one sample on the applied
+    input. Predictions start from ``y_model`` and add ``d``: the measurement noise reaches
+    the plans only through the gains, and ``d`` integrates the innovation, so the loop is
+    offset-free at any steady state the model reaches (as ``'parallel'``, which is the
+    case ``state_gain = 0``, ``disturbance_gain = 1``).
+
+    Parameters
+    ----------
+    model : NARXModel or compatible
+        The prediction model, with ``predict_horizon(y_past, u_past, u_future)``.
+    n_output_lags : int
+        Length of the model's output history.
+    state_gain, disturbance_gain : float
+        Shares of the innovation added to the newest model output and to ``d``
+        (:func:`random_walk_gains`).
+
+    Attributes
+    ----------
+    bias : float
+        The disturbance estimate ``d``.
+    y_model : ndarray, shape (n_output_lags,)
+        The corrected model outputs, most recent last.
+    y_next : float or None
+        The model's output at the next sample.
+    """
+
+    def __init__(self, model, n_output_lags, state_gain, disturbance_gain):
+        super().__init__(model, n_output_lags)
+        self.state_gain = state_gain
+        self.disturbance_gain = disturbance_gain
+
+    def correct(self, y_measured):
+        """Correct the newest model output and ``d`` with the innovation.
+
+        Parameters
+        ----------
+        y_measured : float
+            The output measured at this sample.
+        """
+        innovation = y_measured - self.y_model[-1] - self.bias
+        self.y_model[-1] += self.state_gain * innovation
+        self.bias += self.disturbance_gain * innovation
+
+
+def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0)):
     """The output-bias estimator of the NNMPC's ``bias_correction`` `mode`.
 
     Parameters
     ----------
-    mode : {'none', 'one-step', 'parallel'}
+    mode : {'none', 'one-step', 'parallel', 'kalman'}
         The correction.
     model : NARXModel or compatible
         The prediction model.
     n_output_lags : int
         Length of the model's output history.
+    gains : tuple of float, default=(0.0, 1.0)
+        ``(state_gain, disturbance_gain)`` of ``'kalman'`` (:func:`random_walk_gains`).
 
     Returns
     -------
-    NoBias, OneStepBias or ParallelModelBias
+    NoBias, OneStepBias, ParallelModelBias or ModelKalmanFilter
 
     Raises
     ------
@@ -344,4 +429,6 @@ def bias_estimator(mode, model, n_output_lags):
         return NoBias()
     if mode == "one-step":
         return OneStepBias(model)
-    return ParallelModelBias(model, n_output_lags)
+    if mode == "parallel":
+        return ParallelModelBias(model, n_output_lags)
+    return ModelKalmanFilter(model, n_output_lags, *gains)

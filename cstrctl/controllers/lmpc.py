@@ -17,6 +17,7 @@ import numpy as np
 
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._cost import HorizonCost
+from cstrctl.controllers._reachable import ParallelPlantOffset, PeakGuard
 from cstrctl.controllers._receding import MPCSolution, RecedingHorizonMixin
 from cstrctl.controllers.base import Controller
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
@@ -39,6 +40,9 @@ class LinearMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
+    peak_margin : float or None, default=0.05
+        The setpoint kept this far below the reachable maximum the controller estimates,
+        as in :class:`~cstrctl.controllers.MPCConfig`; None turns the guard off.
     operating_input : float, default=1.0
         Input ``w1`` of the steady state the plant is linearised at (the upper branch
         where there are several).
@@ -184,6 +188,11 @@ class LinearMPC(RecedingHorizonMixin, Controller):
                                 "eps_abs": c.eps_abs, "eps_rel": c.eps_rel,
                                 "max_iter": c.max_iter}
         self._plan = None
+        # the nominal plant's steady-state map, for the peak guard
+        self._guard = None if c.peak_margin is None else PeakGuard.from_plant(
+            plant, c.peak_margin)
+        # the nominal plant simulated on the applied inputs, for the guard's offset
+        self._offset = ParallelPlantOffset(plant, c.dt)
         # the first solve compiles the parameter map (tens of ms): do it now, not in a step
         self._solve(self._filter.dx, 0.0, self.y_op, self.u_op, warm=None)
 
@@ -210,6 +219,8 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         self._filter.reset(y0, u0)
         self._plan = None
         self._preview = None
+        self._reset_guard()
+        self._offset.reset(u0)
 
     def plan(self, x, u_prev, r, d=0.0):
         """Solve the QP from the state `x` with output disturbance `d` (filter untouched).
@@ -267,7 +278,13 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         warm = None
         if self._plan is not None:
             warm = np.concatenate([self._plan[1:], self._plan[-1:]])
-        solution = self._solve(kf.dx, kf.d, self._take_reference(r), self.u_last, warm)
+        r = self._take_reference(r)
+        if self._guard is not None:
+            r = self._limit_reference(r, self._offset.offset(y_measured))
+        solution = self._solve(kf.dx, kf.d, r, self.u_last, warm)
+        if solution.success and self._u_cap is not None:
+            solution.u = np.minimum(solution.u, max(self._u_cap, self.config.u_min))
+        self._u_cap = None
         info = self._info(solution)
         if solution.success:
             self._plan = solution.u
@@ -276,3 +293,4 @@ class LinearMPC(RecedingHorizonMixin, Controller):
 
     def _commit(self, u):
         self._filter.predict(u)
+        self._offset.update(u)

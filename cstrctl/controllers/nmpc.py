@@ -14,6 +14,7 @@ import numpy as np
 
 from cstrctl._constants import DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
+from cstrctl.controllers._reachable import ParallelPlantOffset, PeakGuard
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
 from cstrctl.plant import CSTR, OUTFLOW_COEFF
@@ -37,6 +38,9 @@ class NMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
+    peak_margin : float or None, default=0.05
+        The setpoint kept this far below the reachable maximum the controller estimates,
+        as in :class:`~cstrctl.controllers.MPCConfig`; None turns the guard off.
     method : str, default='gauss-newton'
         One of ``'L-BFGS-B'``, ``'SLSQP'``, ``'trf'``, ``'gauss-newton'``, ``'matlab'``
         (see :class:`~cstrctl.controllers.NNMPC`).
@@ -198,6 +202,11 @@ class IdealNMPC(PredictiveController):
         super().__init__(config, config.method, max_iter=config.max_iter, tol=config.tol)
         self.plant = plant
         self._x = None
+        # its model's steady-state map, offset by the measurement's distance from its
+        # model simulated in parallel on the applied inputs
+        self._guard = None if config.peak_margin is None else PeakGuard.from_plant(
+            plant, config.peak_margin)
+        self._offset = ParallelPlantOffset(plant, config.dt)
 
     def __repr__(self):
         return f"IdealNMPC(config={self.config!r})"
@@ -206,6 +215,8 @@ class IdealNMPC(PredictiveController):
         self._x = as_float_array("x0", x0, shape=(2,))
         self._plan = None
         self._preview = None
+        self._reset_guard()
+        self._offset.reset(u0)
 
     def _predict(self, u_full):
         return rk4_horizon(self.plant, self._x, u_full, self.config.dt, self.config.substeps)
@@ -236,6 +247,13 @@ class IdealNMPC(PredictiveController):
 
     def _compute(self, y_measured, r, x):
         self._x = x
-        solution = self._solve(self._take_reference(r), self.u_last)
+        r = self._take_reference(r)
+        if self._guard is not None:
+            r = self._limit_reference(r, self._offset.offset(y_measured))
+        solution = self._solve(r, self.u_last)
+        self._u_cap = None
         self._plan = solution.u if solution.success else self._plan
         return float(solution.u[0]), self._info(solution)
+
+    def _commit(self, u):
+        self._offset.update(u)

@@ -19,9 +19,10 @@ from cstrctl._constants import BIAS_CORRECTIONS, DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._gn_kernel import STATUS_MESSAGES, gauss_newton_kernel
 from cstrctl.controllers._history import push
+from cstrctl.controllers._reachable import PeakGuard
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
-from cstrctl.controllers.estimators import NoBias, bias_estimator
+from cstrctl.controllers.estimators import NoBias, bias_estimator, random_walk_gains
 
 __all__ = ["NNMPC", "NNMPCConfig"]
 
@@ -41,6 +42,9 @@ class NNMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
+    peak_margin : float or None, default=0.05
+        The setpoint kept this far below the reachable maximum the controller estimates,
+        as in :class:`~cstrctl.controllers.MPCConfig`; None turns the guard off.
     method : str, default='gauss-newton'
         The optimiser:
 
@@ -58,12 +62,12 @@ class NNMPCConfig(MPCConfig):
         - ``'matlab'``: MATLAB's toolbox optimiser: BFGS from the identity inverse Hessian,
           backtracking line search with the controls clipped to the bounds,
           ``matlab_iterations`` iterations per sample.
-    max_iter : int, default=50
+    max_iter : int, default=200
         Iteration limit (for ``'trf'``: evaluation limit), at most
         :data:`~cstrctl.controllers.config.MAX_ITER`.
     tol : float, default=1e-6
         Tolerance on the moves (its square on the cost).
-    bias_correction : {'none', 'one-step', 'parallel'}, default='none'
+    bias_correction : {'none', 'one-step', 'parallel', 'kalman'}, default='kalman'
         Output-bias (disturbance) correction, a constant ``d`` added to every prediction
         (the estimators of :mod:`cstrctl.controllers.estimators`):
 
@@ -76,6 +80,19 @@ class NNMPCConfig(MPCConfig):
           plant on the applied inputs, predictions start from the model's own outputs,
           and ``d = y(k) - y_model(k)``. Offset-free at any steady state the model
           reaches, whatever its gain error; needs a model that is stable in free run.
+        - ``'kalman'``: the model in free run as with ``'parallel'``, its newest output
+          and ``d`` corrected each sample by a steady-state Kalman filter of the
+          measurement noise (:class:`~cstrctl.controllers.estimators.ModelKalmanFilter`):
+          predictions start from the filtered model outputs, so measurement noise reaches
+          the plans only through the filter's gains; offset-free as ``'parallel'``.
+    state_noise : float, default=1e-4
+        ``'kalman'``: variance per sample of the random walk of the correction of the
+        model's output.
+    disturbance_noise : float, default=1e-3
+        ``'kalman'``: variance per sample of the random-walk output disturbance ``d``;
+        larger tracks model error faster.
+    measurement_noise : float, default=4e-4
+        ``'kalman'``: variance of the measurement noise (``sigma = 0.02`` by default).
     matlab_iterations : int, default=2
         Iterations per sample of the ``'matlab'`` method, at most
         :data:`~cstrctl.controllers.config.MAX_ITER`.
@@ -87,9 +104,12 @@ class NNMPCConfig(MPCConfig):
     """
 
     method: str = DEFAULT_METHOD
-    max_iter: int = 50
+    max_iter: int = 200
     tol: float = 1e-6
-    bias_correction: str = BIAS_CORRECTIONS[0]
+    bias_correction: str = "kalman"
+    state_noise: float = 1e-4
+    disturbance_noise: float = 1e-3
+    measurement_noise: float = 4e-4
     matlab_iterations: int = 2
     matlab_alpha: float = 1e-3
     n_output_lags: int | None = None
@@ -104,6 +124,9 @@ class NNMPCConfig(MPCConfig):
         check_finite_positive("tol", self.tol)
         check_int("matlab_iterations", self.matlab_iterations, minimum=1, maximum=MAX_ITER)
         check_finite_positive("matlab_alpha", self.matlab_alpha)
+        for name in ("state_noise", "disturbance_noise", "measurement_noise"):
+            check_finite_positive(name, getattr(self, name),
+                                  allow_zero=name == "state_noise")
         if self.bias_correction not in BIAS_CORRECTIONS:
             raise ValueError(f"`bias_correction` must be one of {BIAS_CORRECTIONS}; got "
                              f"{self.bias_correction!r}.")
@@ -202,7 +225,15 @@ class NNMPC(PredictiveController):
         self._y_past = None     # measured outputs, most recent last
         self._u_past = None
         # the output-bias correction d added to the predictions, and where they start
-        self._estimator = bias_estimator(config.bias_correction, model, self._na)
+        gains = random_walk_gains(config.state_noise, config.disturbance_noise,
+                                  config.measurement_noise)
+        self._estimator = bias_estimator(config.bias_correction, model, self._na, gains)
+        self._guard = None
+        if config.peak_margin is not None:
+            # the model's own steady-state map (from the nominal operating point 21.5);
+            # none for a model without two stable steady states on the input range
+            self._guard = PeakGuard.from_model(model, config.u_min, config.u_max, 21.5,
+                                               config.peak_margin)
         if config.method == "gauss-newton" and hasattr(model, "prepare_horizon"):
             gauss_newton_kernel()  # compiled or loaded now, not in the first step
 
@@ -220,6 +251,7 @@ class NNMPC(PredictiveController):
         self._plan = None
         self._preview = None
         self._estimator.reset(y0)
+        self._reset_guard()
 
     def _prepare(self):
         # the past inputs' part of the predictions, once per solve (see
@@ -292,7 +324,12 @@ class NNMPC(PredictiveController):
     def _compute(self, y_measured, r, x):
         self._estimator.correct(y_measured)
         push(self._y_past, y_measured)
-        solution = self._solve(self._take_reference(r), self.u_last)
+        # the model's map plus the disturbance estimate of a free-run estimator
+        # ('parallel', 'kalman'); 'none' and 'one-step' keep the model's map as it is
+        offset = self._estimator.bias if hasattr(self._estimator, "y_model") else 0.0
+        r = self._limit_reference(self._take_reference(r), offset)
+        solution = self._solve(r, self.u_last)
+        self._u_cap = None
         if solution.success:
             self._plan = solution.u
         return float(solution.u[0]), self._info(solution)

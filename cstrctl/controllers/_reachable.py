@@ -1,0 +1,303 @@
+"""Safe near the peak: the setpoint limited to the reachable maximum a controller estimates.
+
+The concentration ``Cb`` of the CSTR has a maximum over the feed ``w1`` (the peak of its
+steady-state map); beyond it the steady-state gain changes sign. A short prediction horizon
+sees only the fast, positive part of the response, so a controller asked for more than the
+plant can hold pushes ``w1`` to its bound and runs onto the falling branch, where its
+positive-gain feedback keeps it pinned even at the next reachable setpoint (docs/design.md
+section 3, the mismatch scenarios).
+
+:class:`PeakGuard` keeps the controller's own steady-state map ``u -> y_ss(u)`` (the
+nominal plant's for the linear and the ideal MPC, the NARX model's for the NNMPC) and an
+offset, the controller's estimate of how far the plant's map lies from it at the current
+input (its output-disturbance estimate). Its reachable maximum is the map's peak plus that
+offset minus a margin; a setpoint above it is limited to it, and while it is limited the
+input is kept at or below the map's peak input, so the controller holds the plant near the
+peak instead of running past it.
+"""
+
+from __future__ import annotations
+
+import warnings
+import weakref
+
+import numpy as np
+
+from cstrctl.plant import SteadyStateMap
+
+__all__ = ["ParallelPlantOffset", "PeakGuard", "ReachabilityWarning",
+           "model_steady_state_map"]
+
+#: Inputs of the NARX model's steady-state map: 0 to 4 l/s in steps of 0.1.
+MODEL_MAP_POINTS = 41
+
+#: Points of the nominal plant's steady-state map of the linear and the ideal MPC.
+PLANT_MAP_POINTS = 81
+
+# the NARX maps already computed, per model object (a solve per input costs tens of ms)
+_MODEL_MAPS = weakref.WeakKeyDictionary()
+
+
+class ReachabilityWarning(UserWarning):
+    """A setpoint above the reachable maximum a controller estimates was limited to it."""
+
+
+class PeakGuard:
+    """The setpoint limited to a steady-state map's peak plus an estimated offset.
+
+    Parameters
+    ----------
+    u_grid : ndarray, shape (n,)
+        Inputs of the map, increasing.
+    y_grid : ndarray, shape (n,)
+        Steady-state outputs at `u_grid`.
+    margin : float
+        Distance kept below the estimated reachable maximum (mol/l).
+
+    Attributes
+    ----------
+    u_peak, y_peak : float
+        Input and output of the map's peak.
+    limit : float
+        The last reachable maximum used (``inf`` before the first step).
+    n_limited : int
+        Steps whose setpoint was limited since the last :meth:`reset`.
+    """
+
+    def __init__(self, u_grid, y_grid, margin):
+        self.u_grid = np.asarray(u_grid, dtype=float)
+        self.y_grid = np.asarray(y_grid, dtype=float)
+        i = int(np.argmax(self.y_grid))
+        self.u_peak = float(self.u_grid[i])
+        self.y_peak = float(self.y_grid[i])
+        self.margin = float(margin)
+        self.limit = float("inf")
+        self.n_limited = 0
+
+    @classmethod
+    def from_plant(cls, plant, margin):
+        """The guard on the upper branch of a plant's steady-state map.
+
+        Parameters
+        ----------
+        plant : CSTR
+            The (nominal) plant.
+        margin : float
+            Distance kept below the estimated reachable maximum (mol/l).
+
+        Returns
+        -------
+        PeakGuard
+        """
+        m = SteadyStateMap.from_plant(plant, n_points=PLANT_MAP_POINTS)
+        u = np.append(m.w1, m.peak.w1)
+        y = np.append(m.Cb[:, 0], m.peak.Cb)
+        order = np.argsort(u)
+        return cls(u[order], y[order], margin)
+
+    @classmethod
+    def from_model(cls, model, u_min, u_max, y_start, margin):
+        """The guard on a NARX model's steady-state map (:func:`model_steady_state_map`).
+
+        Parameters
+        ----------
+        model : NARXModel or compatible
+            The prediction model.
+        u_min, u_max : float
+            Input range of the map.
+        y_start : float
+            Output the first steady-state solve starts from.
+        margin : float
+            Distance kept below the estimated reachable maximum (mol/l).
+
+        Returns
+        -------
+        PeakGuard or None
+            None when the model has fewer than two stable steady states on the range (no
+            map to guard by).
+        """
+        key = (float(u_min), float(u_max))
+        try:
+            maps = _MODEL_MAPS.setdefault(model, {})
+        except TypeError:       # a model that cannot be weakly referenced: no cache
+            maps = {}
+        if key not in maps:
+            u = np.linspace(u_min, u_max, MODEL_MAP_POINTS)
+            maps[key] = (u, model_steady_state_map(model, u, y_start))
+        u, y = maps[key]
+        ok = np.isfinite(y)
+        if ok.sum() < 2:
+            return None
+        return cls(u[ok], y[ok], margin)
+
+    def reset(self):
+        """Start a run: no limit yet, no limited step counted."""
+        self.limit = float("inf")
+        self.n_limited = 0
+
+    def steady_state(self, u):
+        """The map's steady-state output at the input `u` (interpolated).
+
+        Parameters
+        ----------
+        u : float
+            Input.
+
+        Returns
+        -------
+        float
+        """
+        return float(np.interp(u, self.u_grid, self.y_grid))
+
+    def apply(self, r, offset):
+        """Limit the setpoint (or its preview) to the reachable maximum.
+
+        Parameters
+        ----------
+        r : float or ndarray, shape (N2,)
+            Setpoint or preview.
+        offset : float
+            Estimated offset of the plant's map from the guard's at the current input.
+
+        Returns
+        -------
+        r : float or ndarray
+            The setpoint, limited to ``y_peak + offset - margin``.
+        u_cap : float or None
+            :attr:`u_peak` when the setpoint was limited (the largest input to plan),
+            else None.
+        """
+        self.limit = self.y_peak + float(offset) - self.margin
+        if np.max(r) <= self.limit:
+            return r, None
+        self.n_limited += 1
+        if self.n_limited == 1:
+            warnings.warn(f"setpoint {float(np.max(r)):.4g} is above the reachable maximum "
+                          f"{self.limit:.4g} the controller estimates (its steady-state "
+                          f"map's peak {self.y_peak:.4g} at u = {self.u_peak:.3g}, offset "
+                          f"{float(offset):+.3g}, margin {self.margin:g}): limited to it",
+                          ReachabilityWarning, stacklevel=4)
+        return np.minimum(r, self.limit), self.u_peak
+
+
+class ParallelPlantOffset:
+    """The plant's offset from a nominal plant simulated in parallel on the applied inputs.
+
+    ``offset = y(k) - Cb_sim(k)``, with ``Cb_sim`` the nominal plant's concentration under
+    the inputs applied so far (from its steady state for the input before the run), by
+    RK4: the output-disturbance estimate of the nominal nonlinear model. Exact for the
+    nominal plant, in transients too; under mismatch it is how far the plant's map lies
+    from the nominal one at the current operating point once the transients have passed.
+
+    Parameters
+    ----------
+    plant : CSTR
+        The nominal plant.
+    dt : float
+        Sample time (s).
+    substeps : int, default=4
+        RK4 steps per sample.
+
+    Attributes
+    ----------
+    x : ndarray, shape (2,)
+        The simulated nominal state ``[h, Cb]`` (NaN until :meth:`reset`).
+    """
+
+    def __init__(self, plant, dt, substeps=4):
+        self.plant = plant
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.x = np.full(2, np.nan)
+
+    def reset(self, u0):
+        """Start at the nominal plant's (upper) steady state for the input `u0`.
+
+        Parameters
+        ----------
+        u0 : float
+            The input applied before the run.
+        """
+        self.x = np.array(self.plant.steady_states(float(u0))[0].x, dtype=float)
+
+    def update(self, u):
+        """Simulate the nominal plant one sample with the applied input `u`.
+
+        Parameters
+        ----------
+        u : float
+            The input applied over the coming sample.
+        """
+        f, h = self.plant.rhs, self.dt / self.substeps
+        x = self.x
+        for _ in range(self.substeps):
+            k1 = f(0.0, x, u)
+            k2 = f(0.0, x + 0.5 * h * k1, u)
+            k3 = f(0.0, x + 0.5 * h * k2, u)
+            k4 = f(0.0, x + h * k3, u)
+            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        self.x = x
+
+    def offset(self, y_measured):
+        """The measurement minus the simulated nominal concentration.
+
+        Parameters
+        ----------
+        y_measured : float
+            The output measured at this sample.
+
+        Returns
+        -------
+        float
+        """
+        return float(y_measured - self.x[1])
+
+
+def model_steady_state_map(model, u_grid, y_start, *, max_iter=60, tol=1e-9):
+    """Steady states of a NARX model on a grid of constant inputs (Newton on ``f(y, u) = y``).
+
+    Parameters
+    ----------
+    model : NARXModel or compatible
+        A model with ``predict_horizon(y_past, u_past, u_future)`` and the lags of the
+        NNMPC contract.
+    u_grid : ndarray, shape (n,)
+        Constant inputs, increasing; each solve starts from the last one's steady state
+        (continuation along the map).
+    y_start : float
+        Output the first solve starts from.
+    max_iter : int, default=60
+        Newton iterations per input.
+    tol : float, default=1e-9
+        Stop when the step is below `tol`.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The steady-state outputs (NaN where Newton did not converge).
+    """
+    na = int(model.n_output_lags)
+    nh = int(getattr(model, "n_input_history_", model.n_input_lags + model.input_delay))
+    step_u = np.ones(1)
+
+    def residual(y, u):
+        yhat, _ = model.predict_horizon(np.full(na, y), np.full(nh, u), u * step_u)
+        return float(yhat[0]) - y
+
+    out = np.full(len(u_grid), np.nan)
+    y = float(y_start)
+    for i, u in enumerate(np.asarray(u_grid, dtype=float)):
+        for _ in range(max_iter):
+            g = residual(y, u)
+            h = 1e-4 * max(1.0, abs(y))
+            slope = (residual(y + h, u) - g) / h
+            if not np.isfinite(slope) or slope >= 0.0:   # not a stable fixed point
+                break
+            dy = -g / slope
+            y += float(np.clip(dy, -2.0, 2.0))
+            if abs(dy) < tol:
+                out[i] = y
+                break
+        if not np.isfinite(out[i]):
+            y = out[i - 1] if i and np.isfinite(out[i - 1]) else float(y_start)
+    return out
