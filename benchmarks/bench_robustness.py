@@ -5,17 +5,23 @@ Runs the mismatch scenarios of docs/design.md section 3 (``mismatch_scenario``: 
 whose parameters are off the nominal ones the controllers were built on) at several noise
 levels, for the paper-free controllers (SIMC PI, linear MPC, ideal NMPC: nominal model,
 true state) and the NNMPC on the control model (``cstrctl.narx.fit_control_model`` on the
-default records, fitted once and cached as ``.npz``), with its default bias correction and
-with ``'parallel'``. Prints one row per scenario x noise x controller: IAE, TV(u), the
-worst offset at reachable setpoints, the reachable segments that end with the input on a
-bound (pinned), the largest settling time at reachable setpoints (inf: one never
-settles), the unreachable setpoints, failed steps and the median ms per step.
+default records, fitted once and cached as ``.npz``) with its default estimate
+(``'kalman'``), with ``'parallel'`` and with ``'none'`` (the default before issue 14).
+Prints one row per scenario x noise x controller: IAE, TV(u), the worst offset at
+reachable setpoints, the reachable segments that end with the input on a bound (pinned),
+the largest settling time at reachable setpoints (inf: one never settles), the
+unreachable setpoints, failed steps, the median ms per step and the steps whose setpoint
+the peak guard limited (``peak_margin``; ``--no-guard`` turns it off in every MPC). A
+second table runs the noisy nominal scenarios (``noise_scenarios`` of ``disturbance``
+and ``steps``, sigma 0.01, 0.02, 0.05, seeds 0-2) and prints, per scenario and level,
+the mean over the seeds and the NNMPC / linear MPC ratios of IAE and TV(u).
 
 Run from the repository root (it takes several minutes on a loaded machine)::
 
     nice python benchmarks/bench_robustness.py
     python benchmarks/bench_robustness.py --controllers pi lmpc --noise 0 --hold 100
     python benchmarks/bench_robustness.py --model /tmp/my-control-model.npz
+    python benchmarks/bench_robustness.py --no-guard --controllers pi lmpc nmpc nnmpc-none
 
 Timings depend on the machine's load; the controllers' numbers do not.
 """
@@ -26,6 +32,7 @@ import argparse
 import math
 import platform
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,11 +42,20 @@ from cstrctl.controllers import (
     NNMPC,
     IdealNMPC,
     LinearMPC,
+    LinearMPCConfig,
+    NMPCConfig,
     NNMPCConfig,
     PIController,
 )
+from cstrctl.controllers._reachable import ReachabilityWarning
 from cstrctl.narx import NARXModel, fit_control_model
-from cstrctl.scenarios import MISMATCH_HOLD, mismatch_label, mismatch_scenario
+from cstrctl.scenarios import (
+    MISMATCH_HOLD,
+    NOISE_LEVELS,
+    mismatch_label,
+    mismatch_scenario,
+    noise_scenarios,
+)
 from cstrctl.simulation import run_closed_loop
 
 #: The benchmark's mismatch family: nominal, single factors that move the peak down or
@@ -54,7 +70,9 @@ MISMATCHES = (
     {"k1": 1.165, "k2": 1.043, "Cb1": 1.092, "Cb2": 1.017, "w2": 1.174},
     {"k1": 1.1, "Cb1": 0.95, "w2": 0.9},
 )
-CONTROLLERS = ("pi", "lmpc", "nmpc", "nnmpc", "nnmpc-parallel")
+CONTROLLERS = ("pi", "lmpc", "nmpc", "nnmpc", "nnmpc-parallel", "nnmpc-none")
+NOISY_BASES = ("disturbance", "steps")
+NOISY_SEEDS = (0, 1, 2)
 DEFAULT_MODEL = Path("/tmp/cstrctl-bench-control-model.npz")
 
 
@@ -71,15 +89,46 @@ def control_model(path):
     return model
 
 
-def factories(names, model):
+def factories(names, model, guard=True):
+    g = {} if guard else {"peak_margin": None}
     make = {
         "pi": PIController.simc,
-        "lmpc": LinearMPC,
-        "nmpc": IdealNMPC,
-        "nnmpc": lambda: NNMPC(model, NNMPCConfig()),
-        "nnmpc-parallel": lambda: NNMPC(model, NNMPCConfig(bias_correction="parallel")),
+        "lmpc": lambda: LinearMPC(config=LinearMPCConfig(**g)),
+        "nmpc": lambda: IdealNMPC(config=NMPCConfig(**g)),
+        "nnmpc": lambda: NNMPC(model, NNMPCConfig(**g)),
+        "nnmpc-parallel": lambda: NNMPC(model, NNMPCConfig(bias_correction="parallel",
+                                                           **g)),
+        "nnmpc-none": lambda: NNMPC(model, NNMPCConfig(bias_correction="none", **g)),
     }
     return {name: make[name] for name in names}
+
+
+def run(plant, controller, sc):
+    """The closed loop and the steps its peak guard limited (the warning silenced)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReachabilityWarning)
+        res = run_closed_loop(plant, controller, sc)
+    return res, getattr(controller, "n_setpoint_limited", 0)
+
+
+def noisy_table(plant, makers):
+    """Mean IAE / TV(u) over the seeds per noisy scenario, and the ratios to the LMPC."""
+    print(f"\n{'scenario':<12} {'noise':>5} {'controller':<14} {'IAE':>8} {'TV(u)':>8} "
+          f"{'fail':>4} {'IAE/lmpc':>8} {'TV/lmpc':>8}")
+    for base in NOISY_BASES:
+        for sigma in NOISE_LEVELS:
+            scs = noise_scenarios(base, levels=(sigma,), seeds=NOISY_SEEDS)
+            rows = {}
+            for name, make in makers.items():
+                ms = [run(plant, make(), sc)[0].metrics() for sc in scs]
+                rows[name] = (np.mean([m.iae for m in ms]), np.mean([m.tv_u for m in ms]),
+                              sum(m.n_failed for m in ms))
+            ref = rows.get("lmpc")
+            for name, (iae, tv, fail) in rows.items():
+                ratio = (f"{iae / ref[0]:>8.3f} {tv / ref[1]:>8.3f}" if ref
+                         else f"{'-':>8} {'-':>8}")
+                print(f"{base:<12} {sigma:>5g} {name:<14} {iae:>8.3f} {tv:>8.2f} "
+                      f"{fail:>4d} {ratio}", flush=True)
 
 
 def fmt(value, width, digits):
@@ -103,27 +152,34 @@ def main(argv=None):
                         help="use the first N mismatches of the family")
     parser.add_argument("--model", type=Path, default=DEFAULT_MODEL,
                         help="cached control model (.npz), fitted and saved if absent")
+    parser.add_argument("--no-guard", action="store_true",
+                        help="peak_margin=None in every MPC (the controllers before the "
+                             "peak guard)")
+    parser.add_argument("--skip-mismatch", action="store_true",
+                        help="only the noisy nominal scenarios")
+    parser.add_argument("--skip-noisy", action="store_true",
+                        help="only the mismatch table")
     args = parser.parse_args(argv)
 
     plant = CSTR()
     model = None
     if any(name.startswith("nnmpc") for name in args.controllers):
         model = control_model(args.model)
-    makers = factories(args.controllers, model)
+    makers = factories(args.controllers, model, guard=not args.no_guard)
     print(f"# cstrctl {__version__}, Python {platform.python_version()}, numpy "
           f"{np.__version__}, {platform.machine()}; hold {args.hold:g} s, noise seed "
-          f"{args.seed}")
+          f"{args.seed}; peak guard {'off' if args.no_guard else 'on'}")
     header = (f"{'mismatch':<44} {'noise':>5} {'controller':<14} {'IAE':>8} {'TV(u)':>7} "
               f"{'offR':>6} {'pin':>3} {'settleR':>7} {'unr':>3} {'fail':>4} {'ms':>6} "
-              f"{'h_max':>5}")
+              f"{'h_max':>5} {'lim':>5}")
     print(header)
     print("-" * len(header))
-    for mismatch in MISMATCHES[:args.n_mismatches]:
+    for mismatch in [] if args.skip_mismatch else MISMATCHES[:args.n_mismatches]:
         for sigma in args.noise:
             sc = mismatch_scenario(mismatch, hold=args.hold, noise_std=sigma,
                                    seed=args.seed)
             for name, make in makers.items():
-                res = run_closed_loop(plant, make(), sc)
+                res, n_limited = run(plant, make(), sc)
                 m = res.metrics()
                 print(f"{mismatch_label(mismatch):<44} {sigma:>5g} {name:<14} "
                       f"{fmt(m.iae, 8, 2)} {fmt(m.tv_u, 7, 2)} "
@@ -131,12 +187,15 @@ def main(argv=None):
                       f"{m.n_saturated_reachable:>3d} "
                       f"{fmt(m.max_settling_time_reachable, 7, 1)} {m.n_unreachable:>3d} "
                       f"{m.n_failed:>4d} {fmt(m.solve_ms_median, 6, 3)} "
-                      f"{fmt(float(res.h.max()), 5, 0)}", flush=True)
+                      f"{fmt(float(res.h.max()), 5, 0)} {n_limited:>5d}", flush=True)
     print("# offR: worst |r - Cb| at the end of a segment at a reachable setpoint (not a "
           "saturated transient); pin: reachable segments ending with w1 on a bound; "
           "settleR: largest settling time at reachable setpoints (inf: one never "
           "settles); unr: unreachable setpoints (flagged, not scored); h_max: highest "
-          "level (the peak's level is about 59 nominally; 420 at w1 = 4)")
+          "level (the peak's level is about 59 nominally; 420 at w1 = 4); lim: steps whose "
+          "setpoint the peak guard limited")
+    if not args.skip_noisy:
+        noisy_table(plant, makers)
 
 
 if __name__ == "__main__":

@@ -25,11 +25,20 @@ import numpy as np
 
 from cstrctl.plant import SteadyStateMap
 
-__all__ = ["ParallelPlantOffset", "PeakGuard", "ReachabilityWarning",
+__all__ = ["MODEL_OFFSET_TIME", "PLANT_OFFSET_TIME", "ParallelPlantOffset", "PeakGuard",
+           "ReachabilityWarning",
            "model_steady_state_map"]
 
 #: Inputs of the NARX model's steady-state map: 0 to 4 l/s in steps of 0.1.
 MODEL_MAP_POINTS = 41
+
+#: Time constants (s) of the filters of the offset estimates: the NNMPC's disturbance
+#: estimate carries the model's error at the current operating point, which moves with
+#: every setpoint step, so it is averaged over about the level's time constant (55 s
+#: near w1 = 1); the nominal plant simulated in parallel is exact in transients, so its
+#: offset is only smoothed against measurement noise.
+MODEL_OFFSET_TIME = 50.0
+PLANT_OFFSET_TIME = 2.0
 
 #: Points of the nominal plant's steady-state map of the linear and the ideal MPC.
 PLANT_MAP_POINTS = 81
@@ -53,6 +62,11 @@ class PeakGuard:
         Steady-state outputs at `u_grid`.
     margin : float
         Distance kept below the estimated reachable maximum (mol/l).
+    dt : float, default=0.2
+        Sample time (s).
+    offset_time : float, default=0.0
+        Time constant (s) of the first-order filter of the offset estimates (0: none);
+        the filter starts at the first estimate of a run.
 
     Attributes
     ----------
@@ -60,11 +74,15 @@ class PeakGuard:
         Input and output of the map's peak.
     limit : float
         The last reachable maximum used (``inf`` before the first step).
+    offset : float
+        The filtered offset (NaN before the first step).
     n_limited : int
         Steps whose setpoint was limited since the last :meth:`reset`.
     """
 
-    def __init__(self, u_grid, y_grid, margin):
+    def __init__(self, u_grid, y_grid, margin, *, dt=0.2, offset_time=0.0):
+        self.alpha = 1.0 if offset_time <= 0.0 else 1.0 - float(np.exp(-dt / offset_time))
+        self.offset = float("nan")
         self.u_grid = np.asarray(u_grid, dtype=float)
         self.y_grid = np.asarray(y_grid, dtype=float)
         i = int(np.argmax(self.y_grid))
@@ -75,7 +93,7 @@ class PeakGuard:
         self.n_limited = 0
 
     @classmethod
-    def from_plant(cls, plant, margin):
+    def from_plant(cls, plant, margin, **kwargs):
         """The guard on the upper branch of a plant's steady-state map.
 
         Parameters
@@ -84,6 +102,8 @@ class PeakGuard:
             The (nominal) plant.
         margin : float
             Distance kept below the estimated reachable maximum (mol/l).
+        **kwargs
+            ``dt`` and ``offset_time`` of :class:`PeakGuard`.
 
         Returns
         -------
@@ -93,10 +113,10 @@ class PeakGuard:
         u = np.append(m.w1, m.peak.w1)
         y = np.append(m.Cb[:, 0], m.peak.Cb)
         order = np.argsort(u)
-        return cls(u[order], y[order], margin)
+        return cls(u[order], y[order], margin, **kwargs)
 
     @classmethod
-    def from_model(cls, model, u_min, u_max, y_start, margin):
+    def from_model(cls, model, u_min, u_max, y_start, margin, **kwargs):
         """The guard on a NARX model's steady-state map (:func:`model_steady_state_map`).
 
         Parameters
@@ -109,6 +129,8 @@ class PeakGuard:
             Output the first steady-state solve starts from.
         margin : float
             Distance kept below the estimated reachable maximum (mol/l).
+        **kwargs
+            ``dt`` and ``offset_time`` of :class:`PeakGuard`.
 
         Returns
         -------
@@ -128,11 +150,12 @@ class PeakGuard:
         ok = np.isfinite(y)
         if ok.sum() < 2:
             return None
-        return cls(u[ok], y[ok], margin)
+        return cls(u[ok], y[ok], margin, **kwargs)
 
     def reset(self):
-        """Start a run: no limit yet, no limited step counted."""
+        """Start a run: no limit yet, no offset, no limited step counted."""
         self.limit = float("inf")
+        self.offset = float("nan")
         self.n_limited = 0
 
     def steady_state(self, u):
@@ -157,7 +180,9 @@ class PeakGuard:
         r : float or ndarray, shape (N2,)
             Setpoint or preview.
         offset : float
-            Estimated offset of the plant's map from the guard's at the current input.
+            Estimated offset of the plant's map from the guard's at the current input
+            (filtered here with ``offset_time``; the larger of it and the filtered one
+            is used).
 
         Returns
         -------
@@ -167,7 +192,15 @@ class PeakGuard:
             :attr:`u_peak` when the setpoint was limited (the largest input to plan),
             else None.
         """
-        self.limit = self.y_peak + float(offset) - self.margin
+        offset = float(offset)
+        if np.isnan(self.offset):
+            self.offset = offset
+        else:
+            self.offset += self.alpha * (offset - self.offset)
+        # the larger of the current and the averaged offset: a setpoint is limited only
+        # when both put it above the maximum (neither a transient nor a lag limits it)
+        offset = max(offset, self.offset)
+        self.limit = self.y_peak + offset - self.margin
         if np.max(r) <= self.limit:
             return r, None
         self.n_limited += 1

@@ -17,7 +17,11 @@ import numpy as np
 
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._cost import HorizonCost
-from cstrctl.controllers._reachable import ParallelPlantOffset, PeakGuard
+from cstrctl.controllers._reachable import (
+    PLANT_OFFSET_TIME,
+    ParallelPlantOffset,
+    PeakGuard,
+)
 from cstrctl.controllers._receding import MPCSolution, RecedingHorizonMixin
 from cstrctl.controllers.base import Controller
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
@@ -190,7 +194,7 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         self._plan = None
         # the nominal plant's steady-state map, for the peak guard
         self._guard = None if c.peak_margin is None else PeakGuard.from_plant(
-            plant, c.peak_margin)
+            plant, c.peak_margin, dt=c.dt, offset_time=PLANT_OFFSET_TIME)
         # the nominal plant simulated on the applied inputs, for the guard's offset
         self._offset = ParallelPlantOffset(plant, c.dt)
         # the first solve compiles the parameter map (tens of ms): do it now, not in a step

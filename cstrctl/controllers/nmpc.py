@@ -14,7 +14,11 @@ import numpy as np
 
 from cstrctl._constants import DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
-from cstrctl.controllers._reachable import ParallelPlantOffset, PeakGuard
+from cstrctl.controllers._reachable import (
+    PLANT_OFFSET_TIME,
+    ParallelPlantOffset,
+    PeakGuard,
+)
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
 from cstrctl.plant import CSTR, OUTFLOW_COEFF
@@ -205,7 +209,7 @@ class IdealNMPC(PredictiveController):
         # its model's steady-state map, offset by the measurement's distance from its
         # model simulated in parallel on the applied inputs
         self._guard = None if config.peak_margin is None else PeakGuard.from_plant(
-            plant, config.peak_margin)
+            plant, config.peak_margin, dt=config.dt, offset_time=PLANT_OFFSET_TIME)
         self._offset = ParallelPlantOffset(plant, config.dt)
 
     def __repr__(self):

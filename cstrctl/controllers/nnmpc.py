@@ -19,7 +19,7 @@ from cstrctl._constants import BIAS_CORRECTIONS, DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._gn_kernel import STATUS_MESSAGES, gauss_newton_kernel
 from cstrctl.controllers._history import push
-from cstrctl.controllers._reachable import PeakGuard
+from cstrctl.controllers._reachable import MODEL_OFFSET_TIME, PeakGuard
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
 from cstrctl.controllers.estimators import NoBias, bias_estimator, random_walk_gains
@@ -233,7 +233,8 @@ class NNMPC(PredictiveController):
             # the model's own steady-state map (from the nominal operating point 21.5);
             # none for a model without two stable steady states on the input range
             self._guard = PeakGuard.from_model(model, config.u_min, config.u_max, 21.5,
-                                               config.peak_margin)
+                                               config.peak_margin, dt=config.dt,
+                                               offset_time=MODEL_OFFSET_TIME)
         if config.method == "gauss-newton" and hasattr(model, "prepare_horizon"):
             gauss_newton_kernel()  # compiled or loaded now, not in the first step
 
