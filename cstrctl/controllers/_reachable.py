@@ -209,7 +209,7 @@ class PeakGuard:
                           f"{self.limit:.4g} the controller estimates (its steady-state "
                           f"map's peak {self.y_peak:.4g} at u = {self.u_peak:.3g}, offset "
                           f"{float(offset):+.3g}, margin {self.margin:g}): limited to it",
-                          ReachabilityWarning, stacklevel=4)
+                          ReachabilityWarning, stacklevel=5)
         return np.minimum(r, self.limit), self.u_peak
 
 
