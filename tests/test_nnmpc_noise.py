@@ -137,8 +137,8 @@ def _mean_metrics(make, scs):
 @pytest.mark.parametrize("base", ["disturbance", "steps"])
 def test_noisy_moves_within_1_2x_the_linear_mpc(control_model, base, sigma):
     scs = noise_scenarios(base, levels=(sigma,), seeds=(0, 1, 2))
-    iae, tv, failed = _mean_metrics(lambda: NNMPC(control_model), scs)
-    iae_l, tv_l, _ = _mean_metrics(LinearMPC, scs)
+    _, tv, failed = _mean_metrics(lambda: NNMPC(control_model), scs)
+    _, tv_l, _ = _mean_metrics(LinearMPC, scs)
     assert failed == 0
     assert tv <= 1.2 * tv_l, (tv, tv_l)
 

@@ -25,20 +25,27 @@ import numpy as np
 
 from cstrctl.plant import SteadyStateMap
 
-__all__ = ["MODEL_OFFSET_TIME", "PLANT_OFFSET_TIME", "ParallelPlantOffset", "PeakGuard",
-           "ReachabilityWarning",
+__all__ = ["INPUT_LAG_TIME", "MODEL_OFFSET_TIME", "PEAK_INPUT_BAND", "PLANT_OFFSET_TIME",
+           "ParallelPlantOffset", "PeakGuard", "ReachabilityWarning",
            "model_steady_state_map"]
 
 #: Inputs of the NARX model's steady-state map: 0 to 4 l/s in steps of 0.1.
 MODEL_MAP_POINTS = 41
 
-#: Time constants (s) of the filters of the offset estimates: the NNMPC's disturbance
-#: estimate carries the model's error at the current operating point, which moves with
-#: every setpoint step, so it is averaged over about the level's time constant (55 s
-#: near w1 = 1); the nominal plant simulated in parallel is exact in transients, so its
-#: offset is only smoothed against measurement noise.
-MODEL_OFFSET_TIME = 50.0
+#: Time constants (s) of the filters of the offset estimates: none on the NNMPC's
+#: disturbance estimate (already filtered by its Kalman gain); the nominal plant
+#: simulated in parallel is exact in transients, so its offset is only smoothed against
+#: measurement noise.
+MODEL_OFFSET_TIME = 0.0
 PLANT_OFFSET_TIME = 2.0
+
+#: The NNMPC's disturbance estimate also carries the model's transient errors (its
+#: short-horizon gain is off by up to a factor 2), which would limit reachable setpoints
+#: after a step: its guard engages only once the input, lagged by :data:`INPUT_LAG_TIME`
+#: (s, about the level's time constant), is within :data:`PEAK_INPUT_BAND` (l/s) of the
+#: model's peak input or beyond it, where the sign of the steady-state gain is in question.
+INPUT_LAG_TIME = 50.0
+PEAK_INPUT_BAND = 0.2
 
 #: Points of the nominal plant's steady-state map of the linear and the ideal MPC.
 PLANT_MAP_POINTS = 81
@@ -172,7 +179,7 @@ class PeakGuard:
         """
         return float(np.interp(u, self.u_grid, self.y_grid))
 
-    def apply(self, r, offset):
+    def apply(self, r, offset, engaged=True):
         """Limit the setpoint (or its preview) to the reachable maximum.
 
         Parameters
@@ -183,6 +190,8 @@ class PeakGuard:
             Estimated offset of the plant's map from the guard's at the current input
             (filtered here with ``offset_time``; the larger of it and the filtered one
             is used).
+        engaged : bool, default=True
+            False: the setpoint is left as it is (the offset filter still runs).
 
         Returns
         -------
@@ -200,7 +209,7 @@ class PeakGuard:
         # the larger of the current and the averaged offset: a setpoint is limited only
         # when both put it above the maximum (neither a transient nor a lag limits it)
         offset = max(offset, self.offset)
-        self.limit = self.y_peak + offset - self.margin
+        self.limit = self.y_peak + offset - self.margin if engaged else float("inf")
         if np.max(r) <= self.limit:
             return r, None
         self.n_limited += 1

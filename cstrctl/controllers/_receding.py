@@ -91,12 +91,12 @@ class RecedingHorizonMixin:
         """The reachable maximum (minus the margin) the last step used (inf if none)."""
         return float("inf") if self._guard is None else self._guard.limit
 
-    def _limit_reference(self, r, offset):
+    def _limit_reference(self, r, offset, engaged=True):
         """The setpoint limited to the guard's reachable maximum; sets the input cap."""
         if self._guard is None:
             self._u_cap = None
             return r
-        r, self._u_cap = self._guard.apply(r, offset)
+        r, self._u_cap = self._guard.apply(r, offset, engaged)
         return r
 
     def _reset_guard(self):

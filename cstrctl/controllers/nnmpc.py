@@ -19,7 +19,12 @@ from cstrctl._constants import BIAS_CORRECTIONS, DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._gn_kernel import STATUS_MESSAGES, gauss_newton_kernel
 from cstrctl.controllers._history import push
-from cstrctl.controllers._reachable import MODEL_OFFSET_TIME, PeakGuard
+from cstrctl.controllers._reachable import (
+    INPUT_LAG_TIME,
+    MODEL_OFFSET_TIME,
+    PEAK_INPUT_BAND,
+    PeakGuard,
+)
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
 from cstrctl.controllers.estimators import NoBias, bias_estimator, random_walk_gains
@@ -235,6 +240,8 @@ class NNMPC(PredictiveController):
             self._guard = PeakGuard.from_model(model, config.u_min, config.u_max, 21.5,
                                                config.peak_margin, dt=config.dt,
                                                offset_time=MODEL_OFFSET_TIME)
+        self._lag = 1.0 - float(np.exp(-config.dt / INPUT_LAG_TIME))
+        self._u_lagged = None
         if config.method == "gauss-newton" and hasattr(model, "prepare_horizon"):
             gauss_newton_kernel()  # compiled or loaded now, not in the first step
 
@@ -253,6 +260,7 @@ class NNMPC(PredictiveController):
         self._preview = None
         self._estimator.reset(y0)
         self._reset_guard()
+        self._u_lagged = float(u0)
 
     def _prepare(self):
         # the past inputs' part of the predictions, once per solve (see
@@ -328,7 +336,9 @@ class NNMPC(PredictiveController):
         # the model's map plus the disturbance estimate of a free-run estimator
         # ('parallel', 'kalman'); 'none' and 'one-step' keep the model's map as it is
         offset = self._estimator.bias if hasattr(self._estimator, "y_model") else 0.0
-        r = self._limit_reference(self._take_reference(r), offset)
+        engaged = (self._guard is not None
+                   and self._u_lagged >= self._guard.u_peak - PEAK_INPUT_BAND)
+        r = self._limit_reference(self._take_reference(r), offset, engaged)
         solution = self._solve(r, self.u_last)
         self._u_cap = None
         if solution.success:
@@ -338,3 +348,4 @@ class NNMPC(PredictiveController):
     def _commit(self, u):
         self._estimator.predict(self._y_past, self._u_past, u)
         push(self._u_past, u)
+        self._u_lagged += self._lag * (u - self._u_lagged)
