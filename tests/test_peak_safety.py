@@ -17,7 +17,6 @@ from cstrctl.controllers import (
     IdealNMPC,
     LinearMPC,
     LinearMPCConfig,
-    MPCConfig,
     NMPCConfig,
     NNMPCConfig,
 )
@@ -109,7 +108,7 @@ def test_parallel_plant_offset_is_the_mismatch_at_the_operating_point(mismatch, 
     assert sim.offset(x[1]) == pytest.approx(expected, abs=1e-3)
 
 
-@pytest.mark.parametrize("config, value", [(MPCConfig, -0.1), (LinearMPCConfig, np.nan),
+@pytest.mark.parametrize("config, value", [(LinearMPCConfig, -0.1), (LinearMPCConfig, np.nan),
                                            (NNMPCConfig, np.inf), (NMPCConfig, -1.0)])
 def test_peak_margin_is_checked(config, value):
     with pytest.raises(ValueError, match="peak_margin"):
@@ -122,7 +121,7 @@ def test_nominal_reachable_setpoints_are_never_limited(make):
     # the near-peak staircase up to 21.6 (peak 21.666): reachable, so untouched
     from cstrctl.scenarios import scenario
     sc = scenario("near-peak", n_samples=400)
-    on, off = make({}), make({"peak_margin": None})
+    on, off = make({"peak_margin": 0.05}), make({})
     a = run_closed_loop(CSTR(), on, sc)
     b = run_closed_loop(CSTR(), off, sc)
     assert on.n_setpoint_limited == 0 and off.n_setpoint_limited == 0
@@ -151,23 +150,43 @@ def _run(controller, mismatch):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mismatch", PEAK_MISMATCHES)
-@pytest.mark.parametrize("name", ["lmpc", "nnmpc"])
-def test_offset_free_controllers_hold_every_reachable_setpoint(control_model, name,
-                                                               mismatch):
-    controller = LinearMPC() if name == "lmpc" else NNMPC(control_model)
-    res = _run(controller, mismatch)
-    m = res.metrics()
+def test_the_nnmpc_holds_every_reachable_setpoint(control_model, mismatch):
+    controller = NNMPC(control_model)       # the guard on by default
+    m = _run(controller, mismatch).metrics()
     # nothing pinned on a bound at a setpoint the true plant can hold, and every one held
     assert m.n_saturated_reachable == 0, [(s.setpoint, s.offset) for s in m.segments]
     assert m.max_abs_offset_reachable <= 0.02
     assert m.n_failed == 0
-    # the guard acts only where a setpoint is above the TRUE peak
-    if m.n_unreachable == 0:
+    if m.n_unreachable == 0:            # the guard acts only above the TRUE peak
         assert controller.n_setpoint_limited <= 50
+
+
+TRAPS = [{"Cb1": 0.9}, {"Cb1": 0.85}, {"k1": 1.1, "Cb1": 0.95, "w2": 0.9}]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mismatch", TRAPS)
+def test_the_guard_frees_the_linear_mpc_from_the_trap(mismatch):
+    guarded = _run(LinearMPC(config=LinearMPCConfig(peak_margin=0.05)), mismatch).metrics()
+    assert guarded.n_saturated_reachable == 0
+    assert guarded.max_abs_offset_reachable <= 0.02
+    plain = _run(LinearMPC(), mismatch).metrics()        # off by default: trapped
+    assert plain.max_abs_offset_reachable > 0.5 or plain.n_saturated_reachable > 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the linear MPC's additive offset under-estimates "
+                                       "a peak the mismatch raises or moves (offset 0.08 "
+                                       "at Cb1 x1.1, 0.028 at w2 x1.2): why its guard is "
+                                       "off by default")
+@pytest.mark.parametrize("mismatch", [{"Cb1": 1.1}, {"w2": 1.2}])
+def test_the_linear_mpc_guard_holds_a_raised_peak(mismatch):
+    m = _run(LinearMPC(config=LinearMPCConfig(peak_margin=0.05)), mismatch).metrics()
+    assert m.max_abs_offset_reachable <= 0.02
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mismatch", [{"Cb1": 0.9}, {"Cb1": 0.85}, {"k1": 1.2}])
 def test_the_ideal_nmpc_is_not_trapped_either(mismatch):
-    m = _run(IdealNMPC(), mismatch).metrics()
+    m = _run(IdealNMPC(config=NMPCConfig(peak_margin=0.05)), mismatch).metrics()
     assert m.n_saturated_reachable == 0

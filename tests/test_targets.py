@@ -28,11 +28,7 @@ def test_nnmpc_is_close_to_the_ideal_nmpc(control_model, name):
     plant = CSTR()
     sc = scenario(name)
     nnmpc = run_closed_loop(plant, NNMPC(control_model, NNMPCConfig()), sc)
-    # the ideal without its peak guard: matlab-demo's setpoints above the peak (21.666)
-    # are limited by the ideal's guard (it sits below the peak, few moves) but not by the
-    # NNMPC's, which engages only near its model's peak input (u = 2.0); compared as
-    # before the guard, both chase them
-    ideal = run_closed_loop(plant, IdealNMPC(plant, NMPCConfig(peak_margin=None)), sc)
+    ideal = run_closed_loop(plant, IdealNMPC(plant, NMPCConfig()), sc)
     m, best = nnmpc.metrics(), ideal.metrics()
     assert m.iae <= 1.02 * best.iae
     assert m.tv_u <= 1.15 * best.tv_u  # no chatter

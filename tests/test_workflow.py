@@ -472,8 +472,7 @@ def _configurable_keys(sections=None, prefix=""):
 _RECORD_CHANGES = {"excitation": "prbs", "u_min": 0.5, "u_max": 3.5, "hold_min": 4.0,
                    "hold_max": 18.0, "x0": [30.0, 21.0], "output_limits": [19.0, 23.0],
                    "n_drop": 3, "noise_std": 0.01}
-_MPC_CHANGES = {"N1": 2, "N2": 8, "Nu": 3, "rho": 0.1, "du_max": 0.5, "strict": True,
-                "peak_margin": 0.08}
+_MPC_CHANGES = {"N1": 2, "N2": 8, "Nu": 3, "rho": 0.1, "du_max": 0.5, "strict": True}
 _CHANGES = {
     "plant": {"Cb1": 26.0, "Cb2": 0.2, "k1": 1.2, "k2": 0.9, "w2": 0.12, "u_min": 0.1,
               "u_max": 3.9, "h_min": 0.01},
@@ -491,11 +490,13 @@ _CHANGES = {
     "nnmpc": {**_MPC_CHANGES, "method": "trf", "max_iter": 40, "tol": 1e-5,
               "bias_correction": "parallel", "matlab_iterations": 3, "matlab_alpha": 0.01,
               "n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
-              "state_noise": 2e-4, "disturbance_noise": 2e-3, "measurement_noise": 1e-3},
-    "nmpc": {**_MPC_CHANGES, "method": "trf", "substeps": 3, "max_iter": 90, "tol": 1e-6},
+              "state_noise": 2e-4, "disturbance_noise": 2e-3, "measurement_noise": 1e-3,
+              "peak_margin": 0.08},
+    "nmpc": {**_MPC_CHANGES, "method": "trf", "substeps": 3, "max_iter": 90, "tol": 1e-6,
+             "peak_margin": 0.08},
     "lmpc": {**_MPC_CHANGES, "operating_input": 1.2, "state_noise": 2e-4,
              "disturbance_noise": 2e-2, "measurement_noise": 2e-3, "eps_abs": 1e-5,
-             "eps_rel": 1e-5, "max_iter": 5000},
+             "eps_rel": 1e-5, "max_iter": 5000, "peak_margin": 0.08},
     "pi": {"w1": 1.2, "tau_c": 3.0, "anti_windup": "back-calculation", "tracking_time": 5.0,
            "strict": True},
     "scenarios": {"names": ["near-peak", "steps"], "duration": 30.0, "seed": 4,

@@ -49,12 +49,6 @@ class MPCConfig:
     strict : bool, default=False
         Raise :class:`~cstrctl.controllers.ControllerError` on a failed step instead of
         applying the fallback input.
-    peak_margin : float or None, default=0.05
-        Safe near the peak: a setpoint above the reachable maximum the controller
-        estimates (its steady-state map's peak plus its offset estimate) is limited to
-        that maximum minus `peak_margin` (mol/l), and the input to the map's peak input
-        while it is limited (:class:`~cstrctl.controllers._reachable.PeakGuard`); None
-        turns the guard off.
 
     Raises
     ------
@@ -75,7 +69,6 @@ class MPCConfig:
     du_max: float | None = None
     dt: float = 0.2
     strict: bool = False
-    peak_margin: float | None = 0.05
 
     def __post_init__(self):
         check_int("N1", self.N1, minimum=1, maximum=MAX_HORIZON)
@@ -97,7 +90,5 @@ class MPCConfig:
         if self.du_max is not None:
             check_finite_positive("du_max", self.du_max)
         check_finite_positive("dt", self.dt)
-        if self.peak_margin is not None:
-            check_finite_positive("peak_margin", self.peak_margin, allow_zero=True)
         if not isinstance(self.strict, bool):
             raise TypeError(f"`strict` must be a bool; got {type(self.strict).__name__}.")

@@ -44,9 +44,13 @@ class LinearMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
-    peak_margin : float or None, default=0.05
+    peak_margin : float or None, default=None
         The setpoint kept this far below the reachable maximum the controller estimates,
-        as in :class:`~cstrctl.controllers.MPCConfig`; None turns the guard off.
+        as in :class:`~cstrctl.controllers.NNMPCConfig`. Off by default here: its offset,
+        taken from the nominal plant simulated beside it, is additive, and under a
+        mismatch that raises the peak it under-estimates it (Cb1 x1.1: a reachable
+        setpoint 0.1 below the true peak held with an offset of 0.08); on (0.05), it frees
+        the loop from the falling-branch trap (Cb1 x0.9, ``bench_robustness.py``).
     operating_input : float, default=1.0
         Input ``w1`` of the steady state the plant is linearised at (the upper branch
         where there are several).
@@ -62,6 +66,7 @@ class LinearMPCConfig(MPCConfig):
         OSQP iteration limit, at most :data:`~cstrctl.controllers.config.MAX_ITER`.
     """
 
+    peak_margin: float | None = None
     operating_input: float = 1.0
     state_noise: float = 1e-4
     disturbance_noise: float = 1e-2
@@ -72,6 +77,8 @@ class LinearMPCConfig(MPCConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.peak_margin is not None:
+            check_finite_positive("peak_margin", self.peak_margin, allow_zero=True)
         check_finite_positive("operating_input", self.operating_input, allow_zero=True)
         for name in ("state_noise", "disturbance_noise", "measurement_noise", "eps_abs",
                      "eps_rel"):

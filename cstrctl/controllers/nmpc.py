@@ -42,9 +42,13 @@ class NMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
-    peak_margin : float or None, default=0.05
+    peak_margin : float or None, default=None
         The setpoint kept this far below the reachable maximum the controller estimates,
-        as in :class:`~cstrctl.controllers.MPCConfig`; None turns the guard off.
+        as in :class:`~cstrctl.controllers.NNMPCConfig`. Off by default here: its offset,
+        taken from the nominal plant simulated beside it, is additive, and under a
+        mismatch that raises the peak it under-estimates it (Cb1 x1.1: a reachable
+        setpoint 0.1 below the true peak held with an offset of 0.08); on (0.05), it frees
+        the loop from the falling-branch trap (Cb1 x0.9, ``bench_robustness.py``).
     method : str, default='gauss-newton'
         One of ``'L-BFGS-B'``, ``'SLSQP'``, ``'trf'``, ``'gauss-newton'``, ``'matlab'``
         (see :class:`~cstrctl.controllers.NNMPC`).
@@ -57,6 +61,7 @@ class NMPCConfig(MPCConfig):
         Tolerance on the moves (and its square on the cost).
     """
 
+    peak_margin: float | None = None
     method: str = DEFAULT_METHOD
     substeps: int = 4
     max_iter: int = 100
@@ -64,6 +69,8 @@ class NMPCConfig(MPCConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.peak_margin is not None:
+            check_finite_positive("peak_margin", self.peak_margin, allow_zero=True)
         if self.method not in METHODS:
             raise ValueError(f"`method` must be one of {METHODS}; got {self.method!r}.")
         check_int("substeps", self.substeps, minimum=1, maximum=MAX_SUBSTEPS)

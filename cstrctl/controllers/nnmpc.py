@@ -48,8 +48,12 @@ class NNMPCConfig(MPCConfig):
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
     peak_margin : float or None, default=0.05
-        The setpoint kept this far below the reachable maximum the controller estimates,
-        as in :class:`~cstrctl.controllers.MPCConfig`; None turns the guard off.
+        Safe near the peak: a setpoint above the reachable maximum the controller
+        estimates (its model's steady-state map's peak plus its disturbance estimate) is
+        limited to that maximum minus `peak_margin` (mol/l), and the input to the map's
+        peak input while it is limited
+        (:class:`~cstrctl.controllers._reachable.PeakGuard`); it engages once the lagged
+        input nears the model's peak input. None turns the guard off.
     method : str, default='gauss-newton'
         The optimiser:
 
@@ -108,6 +112,7 @@ class NNMPCConfig(MPCConfig):
         Lags the model must have (checked against the model when given).
     """
 
+    peak_margin: float | None = 0.05
     method: str = DEFAULT_METHOD
     max_iter: int = 200
     tol: float = 1e-6
@@ -123,6 +128,8 @@ class NNMPCConfig(MPCConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.peak_margin is not None:
+            check_finite_positive("peak_margin", self.peak_margin, allow_zero=True)
         if self.method not in METHODS:
             raise ValueError(f"`method` must be one of {METHODS}; got {self.method!r}.")
         check_int("max_iter", self.max_iter, minimum=1, maximum=MAX_ITER)
