@@ -11,7 +11,8 @@ Prints one row per scenario x noise x controller: IAE, TV(u), the worst offset a
 reachable setpoints, the reachable segments that end with the input on a bound (pinned),
 the largest settling time at reachable setpoints (inf: one never settles), the
 unreachable setpoints, failed steps, the median ms per step and the steps whose setpoint
-the peak guard limited (``peak_margin``; ``--no-guard`` turns it off in every MPC). A
+the peak guard limited (``peak_margin``: on in the NNMPC, ``--no-guard`` turns it off;
+off by default in the linear and ideal MPC, on in ``lmpc-guard`` and ``nmpc-guard``). A
 second table runs the noisy nominal scenarios (``noise_scenarios`` of ``disturbance``
 and ``steps``, sigma 0.01, 0.02, 0.05, seeds 0-2) and prints, per scenario and level,
 the mean over the seeds and the NNMPC / linear MPC ratios of IAE and TV(u).
@@ -70,7 +71,8 @@ MISMATCHES = (
     {"k1": 1.165, "k2": 1.043, "Cb1": 1.092, "Cb2": 1.017, "w2": 1.174},
     {"k1": 1.1, "Cb1": 0.95, "w2": 0.9},
 )
-CONTROLLERS = ("pi", "lmpc", "nmpc", "nnmpc", "nnmpc-parallel", "nnmpc-none")
+CONTROLLERS = ("pi", "lmpc", "lmpc-guard", "nmpc", "nmpc-guard", "nnmpc", "nnmpc-parallel",
+               "nnmpc-none")
 NOISY_BASES = ("disturbance", "steps")
 NOISY_SEEDS = (0, 1, 2)
 DEFAULT_MODEL = Path("/tmp/cstrctl-bench-control-model.npz")
@@ -94,7 +96,9 @@ def factories(names, model, guard=True):
     make = {
         "pi": PIController.simc,
         "lmpc": lambda: LinearMPC(config=LinearMPCConfig(**g)),
+        "lmpc-guard": lambda: LinearMPC(config=LinearMPCConfig(peak_margin=0.05)),
         "nmpc": lambda: IdealNMPC(config=NMPCConfig(**g)),
+        "nmpc-guard": lambda: IdealNMPC(config=NMPCConfig(peak_margin=0.05)),
         "nnmpc": lambda: NNMPC(model, NNMPCConfig(**g)),
         "nnmpc-parallel": lambda: NNMPC(model, NNMPCConfig(bias_correction="parallel",
                                                            **g)),
@@ -142,7 +146,8 @@ def fmt(value, width, digits):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS,
-                        default=list(CONTROLLERS))
+                        default=["pi", "lmpc", "lmpc-guard", "nmpc", "nnmpc",
+                                 "nnmpc-parallel"])
     parser.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.01, 0.05],
                         help="measurement-noise standard deviations (mol/l)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise")
