@@ -14,6 +14,11 @@ import numpy as np
 
 from cstrctl._constants import DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
+from cstrctl.controllers._reachable import (
+    PLANT_OFFSET_TIME,
+    ParallelPlantOffset,
+    PeakGuard,
+)
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
 from cstrctl.plant import CSTR, OUTFLOW_COEFF
@@ -37,6 +42,13 @@ class NMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
+    peak_margin : float or None, default=None
+        The setpoint kept this far below the reachable maximum the controller estimates,
+        as in :class:`~cstrctl.controllers.NNMPCConfig`. Off by default here: its offset,
+        taken from the nominal plant simulated beside it, is additive, and under a
+        mismatch that raises the peak it under-estimates it (Cb1 x1.1: a reachable
+        setpoint 0.1 below the true peak held with an offset of 0.08); on (0.05), it frees
+        the loop from the falling-branch trap (Cb1 x0.9, ``bench_robustness.py``).
     method : str, default='gauss-newton'
         One of ``'L-BFGS-B'``, ``'SLSQP'``, ``'trf'``, ``'gauss-newton'``, ``'matlab'``
         (see :class:`~cstrctl.controllers.NNMPC`).
@@ -49,6 +61,7 @@ class NMPCConfig(MPCConfig):
         Tolerance on the moves (and its square on the cost).
     """
 
+    peak_margin: float | None = None
     method: str = DEFAULT_METHOD
     substeps: int = 4
     max_iter: int = 100
@@ -56,6 +69,8 @@ class NMPCConfig(MPCConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        if self.peak_margin is not None:
+            check_finite_positive("peak_margin", self.peak_margin, allow_zero=True)
         if self.method not in METHODS:
             raise ValueError(f"`method` must be one of {METHODS}; got {self.method!r}.")
         check_int("substeps", self.substeps, minimum=1, maximum=MAX_SUBSTEPS)
@@ -198,6 +213,11 @@ class IdealNMPC(PredictiveController):
         super().__init__(config, config.method, max_iter=config.max_iter, tol=config.tol)
         self.plant = plant
         self._x = None
+        # its model's steady-state map, offset by the measurement's distance from its
+        # model simulated in parallel on the applied inputs
+        self._guard = None if config.peak_margin is None else PeakGuard.from_plant(
+            plant, config.peak_margin, dt=config.dt, offset_time=PLANT_OFFSET_TIME)
+        self._offset = ParallelPlantOffset(plant, config.dt)
 
     def __repr__(self):
         return f"IdealNMPC(config={self.config!r})"
@@ -206,6 +226,8 @@ class IdealNMPC(PredictiveController):
         self._x = as_float_array("x0", x0, shape=(2,))
         self._plan = None
         self._preview = None
+        self._reset_guard()
+        self._offset.reset(u0)
 
     def _predict(self, u_full):
         return rk4_horizon(self.plant, self._x, u_full, self.config.dt, self.config.substeps)
@@ -236,6 +258,13 @@ class IdealNMPC(PredictiveController):
 
     def _compute(self, y_measured, r, x):
         self._x = x
-        solution = self._solve(self._take_reference(r), self.u_last)
+        r = self._take_reference(r)
+        if self._guard is not None:
+            r = self._limit_reference(r, self._offset.offset(y_measured))
+        solution = self._solve(r, self.u_last)
+        self._u_cap = None
         self._plan = solution.u if solution.success else self._plan
         return float(solution.u[0]), self._info(solution)
+
+    def _commit(self, u):
+        self._offset.update(u)
