@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
-from cstrctl import CSTR, narx
+from cstrctl import CSTR
 from cstrctl.controllers import (
     NNMPC,
     IdealNMPC,
@@ -133,13 +133,6 @@ def test_nominal_reachable_setpoints_are_never_limited(make):
 #: Cb1 x0.9, x0.85 and the combined one) and the nominal plant.
 PEAK_MISMATCHES = [{}, {"k1": 1.1}, {"k1": 1.2}, {"k2": 0.9}, {"w2": 1.2}, {"Cb1": 0.9},
                    {"Cb1": 0.85}, {"k1": 1.1, "Cb1": 0.95, "w2": 0.9}]
-
-
-@pytest.fixture(scope="module")
-def control_model():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return narx.fit_control_model(random_state=0)
 
 
 def _run(controller, mismatch):
