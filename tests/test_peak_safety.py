@@ -163,8 +163,12 @@ def test_the_guard_frees_the_linear_mpc_from_the_trap(mismatch):
     guarded = _run(LinearMPC(config=LinearMPCConfig(peak_margin=0.05)), mismatch).metrics()
     assert guarded.n_saturated_reachable == 0
     assert guarded.max_abs_offset_reachable <= 0.02
-    plain = _run(LinearMPC(), mismatch).metrics()        # off by default: trapped
-    assert plain.max_abs_offset_reachable > 0.5 or plain.n_saturated_reachable > 0
+    plain = _run(LinearMPC(), mismatch).metrics()        # off by default
+    # trapped (pinned at a bound, or a large offset at a reachable setpoint), or, where it
+    # gets back from the falling branch, much later than with the guard (k1 1.1, Cb1
+    # 0.95, w2 0.9: IAE 461 against 302)
+    assert (plain.max_abs_offset_reachable > 0.5 or plain.n_saturated_reachable > 0
+            or plain.iae > 1.2 * guarded.iae)
 
 
 @pytest.mark.slow
