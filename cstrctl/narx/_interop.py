@@ -47,7 +47,7 @@ def iosystem_state(model, y_past, u_past):
     y_past : array_like, shape (>= n_output_lags,)
         Outputs up to ``y(k-1)``, most recent last (only the last ``n_output_lags`` are
         read).
-    u_past : array_like, shape (>= n_input_history_,)
+    u_past : array_like, shape (>= ``n_input_history_``,)
         Inputs up to ``u(k-1)``, most recent last (only the last ``n_input_history_``
         are read).
 

@@ -581,7 +581,7 @@ class NARXModel(BaseEstimator):
         ----------
         y_past : array_like, shape (>= n_output_lags,)
             Measured outputs, most recent last (``y_past[-1] = y(k)``); copied.
-        u_past : array_like, shape (>= n_input_history_,)
+        u_past : array_like, shape (>= ``n_input_history_``,)
             Past inputs, most recent last (``u_past[-1] = u(k-1)``); copied, so the
             caller may update its history in place afterwards.
         n_future : int
