@@ -259,9 +259,7 @@ class CorrelationTest:
         ValueError
             If the verdict is not one of :data:`VERDICTS`.
         """
-        verdict = str(d["verdict"])
-        if verdict not in VERDICTS:
-            raise ValueError(f"`verdict` must be one of {VERDICTS}; got {verdict!r}.")
+        verdict = _checked_verdict(d["verdict"])
         return cls(name=str(d["name"]), lags=np.asarray(d["lags"], dtype=np.int64),
                    values=np.asarray(d["values"], dtype=float), band=float(d["band"]),
                    counted=np.asarray(d["counted"], dtype=bool),
@@ -274,6 +272,14 @@ class CorrelationTest:
                    n_samples=int(d["n_samples"]), min_samples=int(d["min_samples"]),
                    verdict=verdict)
 
+
+
+def _checked_verdict(value):
+    """`value` as one of :data:`VERDICTS` (a file's verdict), else ValueError."""
+    verdict = str(value)
+    if verdict not in VERDICTS:
+        raise ValueError(f"`verdict` must be one of {VERDICTS}; got {verdict!r}.")
+    return verdict
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class CorrelationTestResult:
@@ -448,9 +454,7 @@ class CorrelationTestResult:
         ValueError
             If a verdict is not one of :data:`VERDICTS`.
         """
-        verdict = str(d["verdict"])
-        if verdict not in VERDICTS:
-            raise ValueError(f"`verdict` must be one of {VERDICTS}; got {verdict!r}.")
+        verdict = _checked_verdict(d["verdict"])
         return cls(tests=tuple(CorrelationTest.from_dict(t) for t in d["tests"]),
                    n_samples=int(d["n_samples"]), max_lag=int(d["max_lag"]),
                    confidence=float(d["confidence"]), z=float(d["z"]),
