@@ -122,9 +122,13 @@ class NoBias:
     ----------
     bias : float
         Always 0.
+    offsets_the_model : bool
+        Whether ``bias`` is an offset of the model's own (free-run) outputs from the
+        plant's, so that it also shifts the model's steady-state map (the peak guard).
     """
 
     bias = 0.0
+    offsets_the_model = False
 
     def reset(self, y0):
         """Start a run (nothing to reset).
@@ -259,6 +263,8 @@ class ParallelModelBias(OneStepBias):
     y_next : float or None
         The model's output at the next sample.
     """
+
+    offsets_the_model = True
 
     def __init__(self, model, n_output_lags):
         super().__init__(model)

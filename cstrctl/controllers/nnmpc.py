@@ -342,7 +342,7 @@ class NNMPC(PredictiveController):
         push(self._y_past, y_measured)
         # the model's map plus the disturbance estimate of a free-run estimator
         # ('parallel', 'kalman'); 'none' and 'one-step' keep the model's map as it is
-        offset = self._estimator.bias if hasattr(self._estimator, "y_model") else 0.0
+        offset = self._estimator.bias if self._estimator.offsets_the_model else 0.0
         engaged = (self._guard is not None
                    and self._u_lagged >= self._guard.u_peak - PEAK_INPUT_BAND)
         r = self._limit_reference(self._take_reference(r), offset, engaged)
