@@ -40,6 +40,20 @@ def _controllers(table):
     return list(dict.fromkeys(table["controller"]))
 
 
+def _per_controller(table, names, metric):
+    """The finite values of `metric`, one array per controller of `names`."""
+    return [table.loc[table["controller"] == c, metric].dropna().to_numpy() for c in names]
+
+
+def _metric_panels(fig, n):
+    """`fig` (a new one when None) and `n` axes side by side on it, one per metric."""
+    import matplotlib.pyplot as plt  # matplotlib only when drawing
+
+    if fig is None:
+        fig = plt.figure(figsize=(5.5 * n, 4.5), layout="constrained")
+    return fig, fig.subplots(1, n, squeeze=False)[0]
+
+
 def metric_distributions_plot(table, metrics=("iae", "tv_u"), *, fig=None):
     """Box plots of each metric per controller, across every case of the design.
 
@@ -56,15 +70,11 @@ def metric_distributions_plot(table, metrics=("iae", "tv_u"), *, fig=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt  # matplotlib only when drawing
-
     ok = _ok(table)
     names = _controllers(ok)
-    if fig is None:
-        fig = plt.figure(figsize=(5.5 * len(metrics), 4.5), layout="constrained")
-    axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+    fig, axes = _metric_panels(fig, len(metrics))
     for ax, metric in zip(axes, metrics, strict=True):
-        data = [ok.loc[ok["controller"] == c, metric].dropna().to_numpy() for c in names]
+        data = _per_controller(ok, names, metric)
         ax.boxplot(data, showfliers=True, whis=(5, 95))
         ax.set_xticks(range(1, len(names) + 1), names)
         counts = [len(d) for d in data]
@@ -96,16 +106,12 @@ def tail_plot(table, metrics=("iae", "tv_u"), *, fig=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt  # matplotlib only when drawing
-
     ok = _ok(table)
     names = _controllers(ok)
-    if fig is None:
-        fig = plt.figure(figsize=(5.5 * len(metrics), 4.5), layout="constrained")
-    axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+    fig, axes = _metric_panels(fig, len(metrics))
     x = np.arange(len(names))
     for ax, metric in zip(axes, metrics, strict=True):
-        groups = [ok.loc[ok["controller"] == c, metric].dropna().to_numpy() for c in names]
+        groups = _per_controller(ok, names, metric)
         stats = {"median": [np.median(g) if len(g) else np.nan for g in groups],
                  "95th percentile": [np.percentile(g, 95) if len(g) else np.nan
                                      for g in groups],
