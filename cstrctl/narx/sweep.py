@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from cstrctl._constants import SWEEP_CRITERIA
 from cstrctl._validate import check_int
-from cstrctl.data import decimate_io
+from cstrctl.data import atomic_write, decimate_io
 from cstrctl.narx._embedding import MAX_LAG
 from cstrctl.narx._model import NARXModel
 from cstrctl.narx._regressor import MAX_HIDDEN_UNITS
@@ -118,7 +118,7 @@ class SweepResult:
         path : str or os.PathLike
             Target file.
         """
-        with open(path, "w") as fh:
+        with atomic_write(path, "w") as fh:
             json.dump(self.to_dict(), fh, indent=1)
 
     @classmethod

@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 
 from cstrctl import __version__
 from cstrctl._validate import check_int
+from cstrctl.data import atomic_write
 from cstrctl.narx import NARXModel
 from cstrctl.sweep.design import design
 from cstrctl.sweep.engines import EngineFailure, LokyEngine, Shared
@@ -130,10 +131,8 @@ class _Progress:
 
 
 def _write_json(path, data):
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w") as fh:
+    with atomic_write(path, "w") as fh:
         json.dump(data, fh, indent=2, allow_nan=False)
-    os.replace(tmp, path)
 
 
 def _claim(folder, spec, n_cases, resume):
