@@ -30,7 +30,6 @@ import json
 import math
 import numbers
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -39,7 +38,7 @@ from scipy.stats import qmc
 
 from cstrctl._constants import CONTROLLERS, MISMATCH_PARAMETERS, SCENARIOS
 from cstrctl._validate import check_int
-from cstrctl.workflow import SECTIONS, ConfigError, RunConfig, load_config
+from cstrctl.workflow import SECTIONS, ConfigError, RunConfig, load_config, read_toml
 
 __all__ = ["CASE_AXES", "CONFIG_SECTIONS", "MAX_CASES", "LatinHypercubeSpec", "SweepSpec",
            "load_spec"]
@@ -432,14 +431,7 @@ def load_spec(path):
         file and the key). The cases' values are checked by :func:`cstrctl.sweep.design`.
     """
     path = os.fspath(path)
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        mapping = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a UTF-8 text file ({exc}).") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    mapping = read_toml(path)
     try:
         return SweepSpec.from_dict(mapping, folder=os.path.dirname(os.path.abspath(path)),
                                    source=path)

@@ -17,7 +17,7 @@ figures as PNG files into one folder (``docs/design.md``, section 2).
 The stages are looked up here when a run starts (tests replace them on this module).
 """
 
-from cstrctl.workflow._toml import ConfigError
+from cstrctl.workflow._toml import ConfigError, read_toml
 from cstrctl.workflow.config import SECTIONS, RunConfig, load_config
 from cstrctl.workflow.outputs import (
     build_report,
@@ -76,6 +76,7 @@ __all__ = [
     "make_scenarios",
     "model_records",
     "noisy_test_record",
+    "read_toml",
     "run",
     "run_metadata",
     "run_sweep",

@@ -11,13 +11,14 @@ this module only checks the TOML types, lists unknown keys, and turns the object
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 import types
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
-__all__ = ["ConfigError", "Section", "build", "dataclass_keys", "plain", "value_keys",
-           "values_of"]
+__all__ = ["ConfigError", "Section", "build", "dataclass_keys", "plain", "read_toml",
+           "value_keys", "values_of"]
 
 
 class ConfigError(ValueError):
@@ -28,6 +29,35 @@ class ConfigError(ValueError):
 
 
 ConfigError.__module__ = "cstrctl.workflow"  # its public home
+
+
+def read_toml(path):
+    """The tables of a UTF-8 TOML file (a run configuration or a sweep spec).
+
+    Parameters
+    ----------
+    path : str
+        The file.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    FileNotFoundError
+        If the file does not exist.
+    ConfigError
+        Naming the file, if it is not UTF-8 text or not valid TOML.
+    """
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file ({exc}).") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
 
 
 def _fail(key, expected, got):

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tomllib
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from cstrctl.workflow._toml import (
     build,
     dataclass_keys,
     plain,
+    read_toml,
     value_keys,
     values_of,
 )
@@ -503,14 +503,7 @@ def load_config(path=None):
     if path is None:
         return RunConfig()
     path = os.fspath(path)
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        mapping = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a UTF-8 text file ({exc}).") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    mapping = read_toml(path)
     try:
         return RunConfig.from_dict(mapping)
     except ConfigError as exc:
