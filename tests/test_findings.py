@@ -11,6 +11,7 @@ import copy
 import json
 import re
 
+import numpy as np
 import pytest
 
 from cstrctl.reports import CONTROLLER_NAMES, findings, findings_lines
@@ -305,3 +306,17 @@ def test_a_longer_history_is_cited_only_where_it_does_better_in_free_run():
     text = " ".join(_section(s, "The paper"))
     assert "The 'best' model, with 200 s of input history, reaches 0.2" in text
     assert "'control' model" not in text
+
+
+@pytest.mark.parametrize("scale", [1e-6, 3.3e-4, 1.0, 2.7e3, 4.1e5])
+def test_numbers_read_in_fixed_point_at_every_magnitude(scale):
+    s = summary()
+    s["identification"]["control"]["nrmse_one_step_test"] = 0.00731 * scale
+    s["identification"]["paper"]["nrmse_free_run_test"] = 0.57 * scale
+    s["closed_loop"]["steps"]["nnmpc"]["iae"] = 47.44 * scale * 10
+    s["closed_loop"]["near-peak"]["lmpc"]["max_abs_offset_reachable"] = 0.0923 * scale
+    text = _text(s)
+    assert not re.search(r"\d[eE][+-]?\d", text), re.findall(r"\S*\d[eE][+-]?\d\S*", text)
+    # four significant digits survive, in the notation numpy writes without exponent
+    free = np.format_float_positional(0.57 * scale, precision=4, fractional=False, trim="-")
+    assert f"{free} in free run" in text

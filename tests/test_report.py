@@ -106,6 +106,38 @@ def test_text_beyond_a_page_says_how_much_is_not_shown():
     assert int(drawn[-1].split()[1]) + len(drawn) - 1 >= 2000
 
 
+@pytest.mark.parametrize("n_paragraphs, words, seed", [(12, 200, 0), (20, 120, 1),
+                                                        (30, 80, 2), (16, 150, 3)])
+def test_a_column_break_never_splits_a_paragraph_or_orphans_a_heading(n_paragraphs,
+                                                                      words, seed):
+    rng = np.random.default_rng(seed)
+    lines = []
+    for i in range(n_paragraphs):
+        if i % 4 == 0:
+            lines.append((f"Heading {i}", True))
+        n = int(rng.integers(words // 2, words))
+        lines.append(f"- paragraph{i} " + " ".join(f"w{i}.{k}" for k in range(n)))
+        if i % 4 == 3:
+            lines.append("")
+    _, columns = reports.layout_text(lines, fontsize=9)
+    assert len(columns) >= 2  # the case is one where a break happens
+    for column in columns:
+        first, last = column[0], column[-1]
+        assert not first[0].startswith(" ") and first[0]  # starts a paragraph or heading
+        assert not last[1]  # no heading left alone at a column's foot
+    drawn = [text for column in columns for text, _ in column]
+    assert " ".join(" ".join(drawn).split()) == " ".join(
+        " ".join(t if isinstance(t, str) else t[0] for t in lines).split())
+
+
+def test_a_paragraph_longer_than_a_column_goes_on_in_the_next():
+    lines = ["- " + " ".join(f"word{k}" for k in range(3000))]
+    _, columns = reports.layout_text(lines, fontsize=9)
+    drawn = [text for column in columns for text, _ in column]
+    assert len(columns) >= 2
+    assert " ".join(" ".join(drawn).split()).split()[-1] in ("word2999", "shown")
+
+
 def test_a_long_config_value_wraps_on_the_page():
     fig = reports.text_figure("Configuration", ["[scenarios]", "  names = " + repr(
         ("matlab-demo", "steps", "disturbance", "near-peak", "falling-branch") * 6)])

@@ -38,10 +38,15 @@ def _name(controller):
 
 
 def _g(value, digits=4):
-    """A number to `digits` significant digits; 'n/a' for None or NaN."""
+    """A number to `digits` significant digits in fixed-point notation, trailing zeros
+    dropped (0.004316, 2.5, 2741, never 2.74e+03); 'n/a' for None or NaN."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
-    return f"{value:.{digits}g}"
+    if isinstance(value, int) or value == 0:
+        return str(int(value))
+    decimals = max(0, digits - 1 - math.floor(math.log10(abs(float(f"{value:.{digits}g}")))))
+    text = f"{value:.{decimals}f}"
+    return text.rstrip("0").rstrip(".") if "." in text else text
 
 
 def _pct(a, b):

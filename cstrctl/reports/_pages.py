@@ -143,15 +143,57 @@ def layout_text(lines, *, fontsize, width=0.9, height=0.84, max_columns=_MAX_COL
             chars = max(20, int(col_pt / (_CHAR_EM * size)))
             per_col = int(height * PAGE_SIZE[1] * 72 / (_LINE_EM * size))
             wrapped = [(part, bold) for text, bold in items for part in _wrap(text, chars)]
-            fits = len(wrapped) <= per_col * n_cols
+            columns = _fill_columns(wrapped, per_col)
+            fits = len(columns) <= n_cols
             if fits or (n_cols == max_columns and size <= min_fontsize):
                 if not fits:  # more than a page: say so, never drop lines silently
                     n_shown = per_col * n_cols - 1
                     more = f"... {len(wrapped) - n_shown} more lines not shown"
                     wrapped = [*wrapped[:n_shown], (more, False)]
-                columns = [wrapped[i:i + per_col] for i in range(0, len(wrapped), per_col)]
+                    columns = [wrapped[i:i + per_col]
+                               for i in range(0, len(wrapped), per_col)]
                 return size, columns or [[]]
         size -= 0.5
+
+
+def _paragraphs(wrapped):
+    """Group wrapped lines into the units a column break must not split: a line that
+    does not start with a space and its indented continuations; a heading (bold) stays
+    with the paragraph after it; a blank line ends the paragraph before it."""
+    groups = []
+    for line in wrapped:
+        text = line[0]
+        starts = bool(text) and not text.startswith(" ")
+        after_heading = bool(groups) and groups[-1][-1][1]
+        if not groups or (starts and not after_heading):
+            groups.append([line])
+        else:
+            groups[-1].append(line)
+    return groups
+
+
+def _fill_columns(wrapped, per_col):
+    """Columns of at most `per_col` lines, each break between two paragraphs
+    (:func:`_paragraphs`) unless a paragraph is longer than a column; blank lines at
+    the top of a column are dropped."""
+    columns = [[]]
+    for group in _paragraphs(wrapped):
+        if columns[-1] and len(columns[-1]) + len(group) > per_col:
+            if len(group) <= per_col:
+                columns.append([])
+            else:  # too long for any column: fill this one, go on in the next
+                room = per_col - len(columns[-1])
+                columns[-1] += group[:room]
+                group = group[room:]
+                columns.append([])
+        while not columns[-1] and group and not group[0][0]:
+            group = group[1:]
+        while len(group) > per_col:
+            columns[-1] += group[:per_col]
+            group = group[per_col:]
+            columns.append([])
+        columns[-1] += group
+    return [c for c in columns if c] or [[]]
 
 
 def text_figure(title, lines, *, fontsize=9):
