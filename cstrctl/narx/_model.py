@@ -165,6 +165,18 @@ class NARXModel(BaseEstimator):
         record, each continuous part simulated from its measured initial outputs. A
         one-step fit's free run swings with the initial weights; this picks by what the
         controller and the validation use.
+    focus_region : (float, float), optional
+        ``(u_min, y_min)``: the one-step LM weighs the squared error of a training row
+        ``focus_weight`` times more when its newest input ``u(t-nk)`` is at least
+        ``u_min`` and its newest output ``y(t)`` at least ``y_min`` (the region the
+        controller works in). Why: the increments of the fast dynamics at small inputs
+        (the level near empty, 1/h up to 1000 times larger) dominate an unweighted fit,
+        while a free run's steady state sits where the small increments of the control
+        region cross zero (see :data:`cstrctl.narx.CONTROL_PARAMS`). Needs
+        ``loss='one_step'`` (and no free-run early stopping); the initialisation, the
+        validation loss and the ``n_init`` choice are unweighted.
+    focus_weight : float, default=100.0
+        The weight of the rows inside ``focus_region`` (the others weigh 1), > 0.
     random_state : int, RandomState instance or None, default=None
         Seeds the initial weights.
 
@@ -209,7 +221,7 @@ class NARXModel(BaseEstimator):
                  validation_fraction=0.25, n_iter_no_change=10, validation_metric="loss",
                  difference_inputs=False, predict_increment=False, solver="minpack",
                  input_blocks=None, input_filters=None, filter_length=None, n_init=1,
-                 random_state=None):
+                 focus_region=None, focus_weight=100.0, random_state=None):
         self.n_output_lags = n_output_lags
         self.n_input_lags = n_input_lags
         self.input_delay = input_delay
@@ -235,6 +247,8 @@ class NARXModel(BaseEstimator):
         self.input_filters = input_filters
         self.filter_length = filter_length
         self.n_init = n_init
+        self.focus_region = focus_region
+        self.focus_weight = focus_weight
         self.random_state = random_state
 
     # ---------------------------------------------------------------- fitting
@@ -261,6 +275,39 @@ class NARXModel(BaseEstimator):
     def n_network_inputs(self):
         """Inputs of the network: output lags, input lags, block means, filtered inputs."""
         return self._n_inputs()
+
+    def _focus(self):
+        """``(u_min, y_min, weight)`` of ``focus_region`` / ``focus_weight``, or None."""
+        w = self.focus_weight
+        if isinstance(w, bool) or not isinstance(w, numbers.Real) or not np.isfinite(w) \
+                or w <= 0:
+            raise ValueError(f"`focus_weight` must be a finite number > 0; got {w!r}.")
+        region = self.focus_region
+        if region is None:
+            return None
+        if isinstance(region, str | bytes) or not hasattr(region, "__len__") \
+                or len(region) != 2 or not all(
+                    isinstance(v, numbers.Real) and not isinstance(v, bool)
+                    and np.isfinite(v) for v in region):
+            raise ValueError("`focus_region` must be None or a pair of finite numbers "
+                             f"(u_min, y_min); got {region!r}.")
+        if self.loss != "one_step" or (self.early_stopping
+                                       and self.validation_metric == "free_run"):
+            raise ValueError("`focus_region` weighs the one-step LM fit only: it needs "
+                             "loss='one_step' without free-run early stopping; got "
+                             f"loss={self.loss!r}, early_stopping={self.early_stopping!r}, "
+                             f"validation_metric={self.validation_metric!r}.")
+        return float(region[0]), float(region[1]), float(w)
+
+    def _row_weights(self, u, y, rows_t):
+        """Weights of the regressor rows predicting ``y[rows_t]`` (None: unweighted)."""
+        focus = self._focus()
+        if focus is None:
+            return None
+        u_min, y_min, w = focus
+        newest_u = u[rows_t - 1 - self.input_delay]
+        inside = (newest_u >= u_min) & (y[rows_t - 1] >= y_min)
+        return np.where(inside, w, 1.0)
 
     def _structure(self):
         """The fixed linear maps ``(transform, skip)`` of the regressor (or None)."""
@@ -303,6 +350,7 @@ class NARXModel(BaseEstimator):
         filters = self._filters()
         _check_history(nb, nk, self._blocks(), filters)
         check_int("n_init", self.n_init, minimum=1, maximum=MAX_INIT)
+        self._focus()
         self._make_regressor(early_stopping=self.early_stopping)._check_params()
         return na, nb, nk
 
@@ -364,6 +412,7 @@ class NARXModel(BaseEstimator):
         if transform is not None:
             X = X @ transform
         n_tr_rows = int(np.sum(rows_t < n_tr))
+        weights = self._row_weights(u, y, rows_t)
         self.dt_ = float(data_dt * m)
         self.data_dt_ = float(data_dt)
         self.max_lag_ = max_lag
@@ -373,7 +422,7 @@ class NARXModel(BaseEstimator):
         scores = []
         for seed in self._init_seeds():
             result = self._fit_once(seed, X, target, n_tr_rows, n_val, u, y, n_tr, seg,
-                                    model_level, h)
+                                    model_level, h, weights)
             if self.n_init == 1:
                 best = (0.0, self.regressor_, result)
                 break
@@ -417,7 +466,8 @@ class NARXModel(BaseEstimator):
         score = float(np.sqrt(np.mean(e * e)) / np.std(r))
         return score if np.isfinite(score) else np.inf
 
-    def _fit_once(self, seed, X, target, n_tr_rows, n_val, u, y, n_tr, seg, model_level, h):
+    def _fit_once(self, seed, X, target, n_tr_rows, n_val, u, y, n_tr, seg, model_level, h,
+                  weights=None):
         """One initialisation's training; sets ``regressor_``, returns the LM result."""
         multi = self.loss != "one_step"
         max_lag = self.max_lag_
@@ -432,7 +482,7 @@ class NARXModel(BaseEstimator):
             X_fit, t_fit = X[:n_tr_rows], target[:n_tr_rows]
         else:
             X_fit, t_fit = X, target
-        reg.fit(X_fit, t_fit)
+        reg._fit(X_fit, t_fit, None if weights is None else weights[:t_fit.size])
         result = reg.optimize_result_
         self.regressor_ = reg
         if multi and self.multistep_max_nfev:

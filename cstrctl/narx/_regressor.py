@@ -174,6 +174,14 @@ class NARXRegressor(RegressorMixin, BaseEstimator):
             On NaN/inf, mismatched lengths, bad parameters, or fewer residuals than
             network parameters (checked before any work).
         """
+        return self._fit(X, y)
+
+    def _fit(self, X, y, row_weights=None):
+        """``fit`` with optional per-row weights of the LM residuals (NARXModel's
+        ``focus_region``): the training rows' squared errors weigh ``row_weights``
+        (normalised to mean 1); the MLP initialisation and the validation loss are
+        unweighted. Not the public ``sample_weight`` (scikit-learn would then demand
+        weight-repetition equivalence of the whole fit)."""
         self._check_params()
         X, y = validate_data(self, X, y, y_numeric=True)
         X = X.astype(float, copy=False)
@@ -213,12 +221,18 @@ class NARXRegressor(RegressorMixin, BaseEstimator):
         result = None
         if self.max_nfev:
             Xt, yt = Xs[:n_tr], ys[:n_tr]
+            sw = None
+            if row_weights is not None:
+                w = np.asarray(row_weights, dtype=float)[:n_tr]
+                sw = np.sqrt(w / w.mean())
 
             def residuals(th):
-                return _net.forward_scaled(th, Xt, n_h, self.activation)[0] - yt
+                r = _net.forward_scaled(th, Xt, n_h, self.activation)[0] - yt
+                return r if sw is None else sw * r
 
             def jacobian(th):
-                return _net.jacobian_scaled(th, Xt, n_h, self.activation)
+                J = _net.jacobian_scaled(th, Xt, n_h, self.activation)
+                return J if sw is None else np.multiply(J, sw[:, None], out=J)
 
             validation = None
             if n_val:
