@@ -8,7 +8,8 @@ long-hold record as two segments), the model fitted on them, scored on the run's
 record (seed 1: free-run NRMSE, 7-step NRMSE and its ratio to persistence's) and put in
 the run's NNMPC on ``steps`` and ``matlab-demo`` (IAE, gap to the ideal NMPC of the same
 setting). Recipes: ``control`` = the workflow's ``[models.control]``
-(:data:`cstrctl.narx.CONTROL_PARAMS`), ``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`.
+(:data:`cstrctl.narx.CONTROL_PARAMS`), ``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`,
+``focus`` = :data:`cstrctl.narx.FOCUS_PARAMS`.
 
 Run from the repository root (one row is one fit, 20-200 s on a loaded 2-core machine)::
 
@@ -26,7 +27,7 @@ import warnings
 import numpy as np
 
 from cstrctl import CSTR
-from cstrctl.narx import FILTER_PARAMS, NARXModel
+from cstrctl.narx import FILTER_PARAMS, FOCUS_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
 from cstrctl.workflow import RunConfig
 from cstrctl.workflow.stages import control_records, make_controllers, make_record, make_scenarios
@@ -38,8 +39,8 @@ def recipe_params(config, recipe):
     """NARXModel parameters of a recipe in a run's configuration."""
     if recipe == "control":
         return dict(config.models.control.params)
-    # the run's seed of the control model's initial weights (FILTER_PARAMS has none)
-    return {**FILTER_PARAMS,
+    # the run's seed of the control model's initial weights (the presets have none)
+    return {**(FILTER_PARAMS if recipe == "filters" else FOCUS_PARAMS),
             "random_state": config.models.control.params.get("random_state", 0)}
 
 
@@ -67,7 +68,7 @@ def run_row(config, recipe, plant, ideal):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recipes", nargs="+", default=["control", "filters"],
-                        choices=["control", "filters"])
+                        choices=["control", "filters", "focus"])
     parser.add_argument("--settings", nargs="+", default=["default", "quick"],
                         choices=["default", "quick"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cstrctl.data import IODataset
-from cstrctl.narx import NARXModel, NARXRegressor, lag_embed
+from cstrctl.narx import FOCUS_PARAMS, NARXModel, NARXRegressor, lag_embed
 
 # the small fits stop at their evaluation budget on purpose
 pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
@@ -134,3 +134,10 @@ def test_focus_survives_the_model_file(tmp_path):
 def test_bad_focus_parameters_raise(params, match):
     with pytest.raises(ValueError, match=match):
         NARXModel(**{**COMMON, **params}).fit(_record(0, 300))
+
+
+def test_focus_preset_is_a_valid_one_step_recipe():
+    model = NARXModel(**FOCUS_PARAMS)
+    model._check_params()
+    assert model.n_initial_samples == FOCUS_PARAMS["filter_length"]
+    assert model.n_network_inputs == 1 + 2 + len(FOCUS_PARAMS["input_filters"])

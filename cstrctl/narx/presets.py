@@ -23,7 +23,7 @@ from cstrctl.data import IdentificationConfig, concatenate_records, generate_ide
 from cstrctl.narx._model import NARXModel
 
 __all__ = ["BEST_DATA", "BEST_PARAMS", "CONTROL_DATA", "CONTROL_PARAMS", "FILTER_PARAMS",
-           "PAPER_PARAMS",
+           "FOCUS_PARAMS", "PAPER_PARAMS",
            "fit_best_model", "fit_control_model", "fit_paper_model"]
 
 
@@ -122,6 +122,27 @@ FILTER_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
                  "input_filters": (100.0, 250.0, 500.0, 1000.0), "filter_length": 2000,
                  "hidden_layer_size": 7, "activation": "tanh", "predict_increment": True,
                  "loss": "one_step", "max_nfev": 100, "solver": "normal", "n_init": 3}
+
+#: Alternative control model that simulates, NOT the default (issue 10): 1 output lag, 2
+#: input lags and six low-pass filters of ``u`` (10, 20, 50, 100, 200 and 400 s; 50-2000
+#: samples of 0.2 s) over a 400-s kernel, 9-10-1 tanh predicting the increment, one-step
+#: LM (200 evaluations) weighted 100:1 to the rows with ``u >= 0.4`` and ``Cb >= 18.5``
+#: (``focus_region``). Why: the increments of the training records are dominated by the
+#: fast dynamics near an empty tank (long holds at small ``u``, ``1/h`` up to 1000 times
+#: the control region's), so an unweighted fit spends its accuracy there, while the
+#: free run's steady state sits where the control region's increments, 150 times smaller
+#: than the distance to equilibrium they imply (``Cb``'s time constant ~30 s at 0.2 s),
+#: cross zero. Measured on the seed-1 test record (``benchmarks/bench_control_model.py
+#: --recipes focus``): free run and 7-step meet issue 10's targets for most data seeds,
+#: but its NNMPC is worse than :data:`CONTROL_PARAMS`' on ``steps``: after a hold at small
+#: ``u`` the filters misjudge the fast-changing level and the model predicts the rise
+#: after a step up 2-5 times too fast (the 2-output-lag model reads it from the measured
+#: slope).
+FOCUS_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
+                "input_filters": (50.0, 100.0, 250.0, 500.0, 1000.0, 2000.0),
+                "filter_length": 2000, "hidden_layer_size": 10, "activation": "tanh",
+                "predict_increment": True, "loss": "one_step", "max_nfev": 200,
+                "solver": "normal", "focus_region": (0.4, 18.5), "focus_weight": 100.0}
 
 #: Training records of :func:`fit_control_model` (each passed to ``IdentificationConfig``,
 #: concatenated as separate segments): MATLAB's 8000 samples (holds 5-20 s) and 50000
