@@ -16,11 +16,13 @@ Run from the repository root (one row is one fit, 20-200 s on a loaded 2-core ma
     nice python benchmarks/bench_control_model.py                        # everything
     nice python benchmarks/bench_control_model.py --recipes filters --settings default \\
         --seeds 0 1 --hold-max 500
+    nice python benchmarks/bench_control_model.py --recipes focus --params '{"n_init": 3}'
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 import warnings
 
@@ -44,7 +46,7 @@ def recipe_params(config, recipe):
             "random_state": config.models.control.params.get("random_state", 0)}
 
 
-def run_row(config, recipe, plant, ideal):
+def run_row(config, recipe, plant, ideal, overrides=None):
     """Fit, score and close the loop for one configuration; returns the row's figures."""
     data = make_record(config, "data")
     train, _ = control_records(config, data)
@@ -53,7 +55,7 @@ def run_row(config, recipe, plant, ideal):
     cpu = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = NARXModel(**recipe_params(config, recipe)).fit(train)
+        model = NARXModel(**{**recipe_params(config, recipe), **(overrides or {})}).fit(train)
     row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu}
     s = model.score_record(np.ravel(test.u), np.ravel(test.y), k=7)
     row.update(free=s["free_run"], k7=s["k_step"], ratio=s["k_step"] / s["persistence_k_step"])
@@ -67,13 +69,15 @@ def run_row(config, recipe, plant, ideal):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--recipes", nargs="+", default=["control", "filters"],
+    parser.add_argument("--recipes", nargs="+", default=["control", "filters", "focus"],
                         choices=["control", "filters", "focus"])
     parser.add_argument("--settings", nargs="+", default=["default", "quick"],
                         choices=["default", "quick"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--hold-max", type=float, default=None,
                         help="longest hold of the long-hold records (s; the run's: 100)")
+    parser.add_argument("--params", type=json.loads, default=None,
+                        help="NARXModel parameters over the recipe's, as a JSON object")
     args = parser.parse_args(argv)
     plant = CSTR()
     print("recipe   setting  seed  fit s (cpu)  free-run  7-step (/pers)   "
@@ -91,7 +95,7 @@ def main(argv=None):
                 if args.hold_max is not None:
                     long_hold["hold_max"] = args.hold_max
                 config = base.replace(data={"seed": seed}, control_data=long_hold)
-                r = run_row(config, recipe, plant, ideal)
+                r = run_row(config, recipe, plant, ideal, args.params)
                 cl = "   ".join(
                     f"{r[n][0]:8.3f} ({r[n][1]:+6.2f}"
                     + (f", fail {r[n][2]})" if r[n][2] else ")") for n in SCENARIOS)
