@@ -132,12 +132,15 @@ FILTER_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
 #: the control region's), so an unweighted fit spends its accuracy there, while the
 #: free run's steady state sits where the control region's increments, 150 times smaller
 #: than the distance to equilibrium they imply (``Cb``'s time constant ~30 s at 0.2 s),
-#: cross zero. Measured on the seed-1 test record (``benchmarks/bench_control_model.py
-#: --recipes focus``): free run and 7-step meet issue 10's targets for most data seeds,
-#: but its NNMPC is worse than :data:`CONTROL_PARAMS`' on ``steps``: after a hold at small
-#: ``u`` the filters misjudge the fast-changing level and the model predicts the rise
-#: after a step up 2-5 times too fast (the 2-output-lag model reads it from the measured
-#: slope).
+#: cross zero. Measured (``benchmarks/bench_control_model.py --recipes focus``, issue 10;
+#: data seeds 0-4): free runs of 0.03-0.08 NRMSE on the seed-1 test record and 7-step
+#: errors below persistence's / 20 for four of five seeds in the default setting (seed
+#: 1: 0.49), NNMPC within 1.1 % of the ideal NMPC on ``steps`` and ``matlab-demo`` for
+#: seeds 2-4 but +27 % on ``steps`` at seed 0: after a hold at small ``u`` the filters
+#: misjudge the fast-changing level and the model predicts the rise after a step up 2-5
+#: times too fast, an error the Kalman bias estimate amplifies (the 2-output-lag
+#: :data:`CONTROL_PARAMS` reads the level from the measured slope). Not the default:
+#: it misses issue 10 item 1 at the default seed and item 2 on half the rows.
 FOCUS_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
                 "input_filters": (50.0, 100.0, 250.0, 500.0, 1000.0, 2000.0),
                 "filter_length": 2000, "hidden_layer_size": 10, "activation": "tanh",
