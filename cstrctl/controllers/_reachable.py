@@ -25,9 +25,9 @@ import numpy as np
 
 from cstrctl.plant import SteadyStateMap
 
-__all__ = ["INPUT_LAG_TIME", "MODEL_OFFSET_TIME", "PEAK_INPUT_BAND", "PLANT_OFFSET_TIME",
-           "ParallelPlantOffset", "PeakGuard", "ReachabilityWarning",
-           "model_steady_state_map"]
+__all__ = ["EVIDENCE_ERROR", "EVIDENCE_WINDOW", "INPUT_LAG_TIME", "MODEL_OFFSET_TIME",
+           "PEAK_INPUT_BAND", "PLANT_OFFSET_TIME", "ParallelPlantOffset", "PeakEvidence",
+           "PeakGuard", "ReachabilityWarning", "model_steady_state_map"]
 
 #: Inputs of the NARX model's steady-state map: 0 to 4 l/s in steps of 0.1.
 MODEL_MAP_POINTS = 41
@@ -46,6 +46,16 @@ PLANT_OFFSET_TIME = 2.0
 #: model's peak input or beyond it, where the sign of the steady-state gain is in question.
 INPUT_LAG_TIME = 50.0
 PEAK_INPUT_BAND = 0.2
+
+#: The evidence of :class:`PeakEvidence`: over :data:`EVIDENCE_WINDOW` seconds the
+#: output (filtered with :data:`EVIDENCE_FILTER_TIME`) stayed more than
+#: :data:`EVIDENCE_ERROR` below the setpoint and rose less than :data:`EVIDENCE_RISE`
+#: while the input rose by :data:`EVIDENCE_PUSH` or more (or sat on its upper bound).
+EVIDENCE_WINDOW = 20.0
+EVIDENCE_FILTER_TIME = 2.0
+EVIDENCE_ERROR = 0.05
+EVIDENCE_RISE = 0.01
+EVIDENCE_PUSH = 0.05
 
 #: Points of the nominal plant's steady-state map of the linear and the ideal MPC.
 PLANT_MAP_POINTS = 81
@@ -220,6 +230,99 @@ class PeakGuard:
                           f"{float(offset):+.3g}, margin {self.margin:g}): limited to it",
                           ReachabilityWarning, stacklevel=5)
         return np.minimum(r, self.limit), self.u_peak
+
+
+class PeakEvidence:
+    """Evidence from the loop's own data that it is at or past the peak of its plant.
+
+    On the rising branch an offset-free controller that pushes the input up raises the
+    output; at or past the peak it does not. The evidence is that, over the last
+    ``window`` seconds at the same setpoint, the output (low-pass filtered against noise)
+    stayed more than ``error`` below the setpoint and rose by less than ``rise`` while
+    the input rose by ``push`` or more, or sat on its upper bound. Once seen it holds
+    (latched) until the setpoint changes: a new setpoint is tracked freely, and the
+    evidence must come again from the new segment's own data. A :class:`PeakGuard` gated
+    by it limits only a setpoint the loop has shown it cannot reach by pushing, so a
+    mismatch that raises the peak above the controller's estimate of it leaves the
+    offset-free tracking of a reachable setpoint untouched (docs/design.md section 3).
+
+    Parameters
+    ----------
+    dt : float
+        Sample time (s).
+    u_max : float
+        Upper input bound.
+    window : float, default=:data:`EVIDENCE_WINDOW`
+        Length of the test (s).
+    filter_time : float, default=:data:`EVIDENCE_FILTER_TIME`
+        Time constant of the output's low-pass filter (s).
+    error : float, default=:data:`EVIDENCE_ERROR`
+        Smallest shortfall of the filtered output below the setpoint (mol/l).
+    rise : float, default=:data:`EVIDENCE_RISE`
+        Largest rise of the filtered output over the window that counts as a stall.
+    push : float, default=:data:`EVIDENCE_PUSH`
+        Smallest rise of the input over the window that counts as pushing.
+
+    Attributes
+    ----------
+    latched : bool
+        Whether the evidence was seen since the last setpoint change.
+    n_latched : int
+        Setpoint segments in which the evidence was seen, since the last :meth:`reset`.
+    """
+
+    def __init__(self, dt, u_max, *, window=EVIDENCE_WINDOW,
+                 filter_time=EVIDENCE_FILTER_TIME, error=EVIDENCE_ERROR,
+                 rise=EVIDENCE_RISE, push=EVIDENCE_PUSH):
+        self.n = max(1, round(window / dt))
+        self.alpha = 1.0 - float(np.exp(-dt / filter_time))
+        self.u_top = float(u_max) - 1e-6 * max(1.0, abs(float(u_max)))
+        self.error, self.rise, self.push = float(error), float(rise), float(push)
+        self._y = np.zeros(self.n)
+        self._u = np.zeros(self.n)
+        self.reset()
+
+    def reset(self):
+        """Start a run: no evidence, no data."""
+        self.latched = False
+        self.n_latched = 0
+        self._r = float("nan")
+        self._yf = float("nan")
+        self._count = 0
+
+    def update(self, r, y, u):
+        """Add one sample; returns whether the evidence is latched.
+
+        Parameters
+        ----------
+        r : float
+            The setpoint of this sample (the largest of a preview).
+        y : float
+            The measured output.
+        u : float
+            The input applied over the last sample.
+
+        Returns
+        -------
+        bool
+        """
+        r, y, u = float(r), float(y), float(u)
+        self._yf = y if np.isnan(self._yf) else self._yf + self.alpha * (y - self._yf)
+        if r != self._r:            # a new segment: its own evidence, from its own data
+            self._r = r
+            self.latched = False
+            self._count = 0
+        i = self._count % self.n
+        if self._count >= self.n and not self.latched:
+            y_old, u_old = self._y[i], self._u[i]
+            pushing = u - u_old >= self.push or u >= self.u_top
+            if (pushing and r - self._yf > self.error and r - y_old > self.error
+                    and self._yf - y_old < self.rise):
+                self.latched = True
+                self.n_latched += 1
+        self._y[i], self._u[i] = self._yf, u
+        self._count += 1
+        return self.latched
 
 
 class ParallelPlantOffset:

@@ -78,6 +78,7 @@ class RecedingHorizonMixin:
     _preview = None
     _plan = None
     _guard = None     # a PeakGuard, or None (peak_margin=None)
+    _evidence = None  # a PeakEvidence gating the guard, or None (the guard always on)
     _u_cap = None     # the guard's input limit for this step
 
     @property
@@ -91,11 +92,17 @@ class RecedingHorizonMixin:
         """The reachable maximum (minus the margin) the last step used (inf if none)."""
         return float("inf") if self._guard is None else self._guard.limit
 
-    def _limit_reference(self, r, offset, engaged=True):
-        """The setpoint limited to the guard's reachable maximum; sets the input cap."""
+    def _limit_reference(self, r, offset, engaged=True, y=None):
+        """The setpoint limited to the guard's reachable maximum; sets the input cap.
+
+        With a :class:`~cstrctl.controllers._reachable.PeakEvidence` (`_evidence`) and
+        the measurement `y`, the guard engages only once the loop's data show it at or
+        past the peak."""
         if self._guard is None:
             self._u_cap = None
             return r
+        if self._evidence is not None and y is not None:
+            engaged = self._evidence.update(np.max(r), y, self.u_last) and engaged
         r, self._u_cap = self._guard.apply(r, offset, engaged)
         return r
 
@@ -103,6 +110,8 @@ class RecedingHorizonMixin:
         self._u_cap = None
         if self._guard is not None:
             self._guard.reset()
+        if self._evidence is not None:
+            self._evidence.reset()
 
     def set_preview(self, r_future):
         """Give the reference over the next step's horizon, ``r(k+1), ..., r(k+N2)``.

@@ -17,6 +17,7 @@ from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._reachable import (
     PLANT_OFFSET_TIME,
     ParallelPlantOffset,
+    PeakEvidence,
     PeakGuard,
 )
 from cstrctl.controllers._receding import PredictiveController
@@ -61,7 +62,7 @@ class NMPCConfig(MPCConfig):
         Tolerance on the moves (and its square on the cost).
     """
 
-    peak_margin: float | None = None
+    peak_margin: float | None = 0.05
     method: str = DEFAULT_METHOD
     substeps: int = 4
     max_iter: int = 100
@@ -217,6 +218,8 @@ class IdealNMPC(PredictiveController):
         # model simulated in parallel on the applied inputs
         self._guard = None if config.peak_margin is None else PeakGuard.from_plant(
             plant, config.peak_margin, dt=config.dt, offset_time=PLANT_OFFSET_TIME)
+        # engaged only on the loop's evidence of being at or past the peak
+        self._evidence = PeakEvidence(config.dt, config.u_max)
         self._offset = ParallelPlantOffset(plant, config.dt)
 
     def __repr__(self):
@@ -260,7 +263,7 @@ class IdealNMPC(PredictiveController):
         self._x = x
         r = self._take_reference(r)
         if self._guard is not None:
-            r = self._limit_reference(r, self._offset.offset(y_measured))
+            r = self._limit_reference(r, self._offset.offset(y_measured), y=y_measured)
         solution = self._solve(r, self.u_last)
         self._u_cap = None
         self._plan = solution.u if solution.success else self._plan
