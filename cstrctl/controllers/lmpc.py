@@ -20,6 +20,7 @@ from cstrctl.controllers._cost import HorizonCost
 from cstrctl.controllers._reachable import (
     PLANT_OFFSET_TIME,
     ParallelPlantOffset,
+    PeakEvidence,
     PeakGuard,
 )
 from cstrctl.controllers._receding import MPCSolution, RecedingHorizonMixin
@@ -66,7 +67,7 @@ class LinearMPCConfig(MPCConfig):
         OSQP iteration limit, at most :data:`~cstrctl.controllers.config.MAX_ITER`.
     """
 
-    peak_margin: float | None = None
+    peak_margin: float | None = 0.05
     operating_input: float = 1.0
     state_noise: float = 1e-4
     disturbance_noise: float = 1e-2
@@ -202,6 +203,8 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         # the nominal plant's steady-state map, for the peak guard
         self._guard = None if c.peak_margin is None else PeakGuard.from_plant(
             plant, c.peak_margin, dt=c.dt, offset_time=PLANT_OFFSET_TIME)
+        # engaged only on the loop's evidence of being at or past the peak
+        self._evidence = PeakEvidence(c.dt, c.u_max)
         # the nominal plant simulated on the applied inputs, for the guard's offset
         self._offset = ParallelPlantOffset(plant, c.dt)
         # the first solve compiles the parameter map (tens of ms): do it now, not in a step
@@ -291,7 +294,7 @@ class LinearMPC(RecedingHorizonMixin, Controller):
             warm = np.concatenate([self._plan[1:], self._plan[-1:]])
         r = self._take_reference(r)
         if self._guard is not None:
-            r = self._limit_reference(r, self._offset.offset(y_measured))
+            r = self._limit_reference(r, self._offset.offset(y_measured), y=y_measured)
         solution = self._solve(kf.dx, kf.d, r, self.u_last, warm)
         if solution.success and self._u_cap is not None:
             solution.u = np.minimum(solution.u, max(self._u_cap, self.config.u_min))
