@@ -1,9 +1,10 @@
 """Safe near the peak (issue 14 item 4): the setpoint limited to the reachable maximum.
 
 Fast tests check the guard's parts against truth (the plant's own peak, known steady
-states of simple models, exact offsets at steady states); the slow tier runs the linear
-MPC, the ideal NMPC and the NNMPC on its control model over several mismatches that move
-the peak, the trap (an unreachable setpoint before a reachable one) included.
+states of simple models, exact offsets at steady states, the evidence on constructed
+records whose answer is known); the slow tier runs the linear MPC, the ideal NMPC and the
+NNMPC on its control model over several mismatches that move the peak, the trap (an
+unreachable setpoint before a reachable one) included, each with its default guard.
 """
 
 import warnings
@@ -22,11 +23,12 @@ from cstrctl.controllers import (
 )
 from cstrctl.controllers._reachable import (
     ParallelPlantOffset,
+    PeakEvidence,
     PeakGuard,
     ReachabilityWarning,
     model_steady_state_map,
 )
-from cstrctl.scenarios import Scenario, mismatch_scenario
+from cstrctl.scenarios import Scenario, mismatch_family, mismatch_scenario
 from cstrctl.simulation import run_closed_loop
 
 
@@ -108,6 +110,65 @@ def test_parallel_plant_offset_is_the_mismatch_at_the_operating_point(mismatch, 
     assert sim.offset(x[1]) == pytest.approx(expected, abs=1e-3)
 
 
+def _evidence_record(evidence, r, y, u):
+    """The latch after each sample of the records `r`, `y`, `u`."""
+    return np.array([evidence.update(a, b, c) for a, b, c in zip(r, y, u, strict=True)])
+
+
+@pytest.mark.parametrize("dt, window", [(0.2, 20.0), (0.5, 20.0), (0.2, 10.0)])
+@pytest.mark.parametrize("u_end", [1.5, 4.0])
+def test_evidence_latches_on_a_stall_below_the_setpoint_while_pushing(dt, window, u_end):
+    # the output flat 1.0 below the setpoint while the input ramps up (or reaches its
+    # bound and sits there): latched one window after the start, not before
+    n = int(3 * window / dt)
+    u = np.minimum(np.linspace(1.0, 1.0 + 2.0 * (u_end - 1.0), n), u_end)
+    evidence = PeakEvidence(dt, 4.0, window=window)
+    latched = _evidence_record(evidence, np.full(n, 21.0), np.full(n, 20.0), u)
+    first = int(np.argmax(latched))
+    assert latched[-1] and latched[first:].all()
+    assert first == pytest.approx(window / dt, abs=1)
+    assert evidence.n_latched == 1
+
+
+@pytest.mark.parametrize("case", ["rising", "at the setpoint", "input falling",
+                                  "input still", "above the setpoint"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_evidence_stays_off_where_pushing_works_or_nobody_pushes(case, seed):
+    # noise 0.05 (the largest level of the noisy scenarios) on every record
+    rng = np.random.default_rng(seed)
+    n = 1000
+    t = np.arange(n) * 0.2
+    r = np.full(n, 21.0)
+    u = 1.0 + 0.004 * t             # pushing: +0.08 l/s per 20 s
+    y = np.full(n, 20.0)
+    if case == "rising":            # 0.06 per 20 s: a slow rising branch (under noise
+        y = 19.0 + 0.003 * t        # 0.05, the tolerance 0.01 needs a few noise sigmas)
+    elif case == "at the setpoint":  # within the error tolerance, however flat
+        y = r - 0.02
+    elif case == "input falling":
+        u = 2.0 - 0.004 * t
+    elif case == "input still":
+        u = np.full(n, 1.7)
+    else:
+        y = r + 0.5
+    evidence = PeakEvidence(0.2, 4.0)
+    latched = _evidence_record(evidence, r, y + rng.normal(0.0, 0.05, n), u)
+    assert not latched.any()
+
+
+def test_evidence_is_released_by_a_new_setpoint_and_reset():
+    n = 400
+    evidence = PeakEvidence(0.2, 4.0)
+    u = np.linspace(1.0, 3.0, n)
+    assert _evidence_record(evidence, np.full(n, 21.0), np.full(n, 20.0), u)[-1]
+    # a new setpoint: free, and latched again only by its own data (a window later)
+    latched = _evidence_record(evidence, np.full(n, 20.9), np.full(n, 20.0), u + 2.0)
+    assert not latched[:99].any() and latched[-1] and evidence.n_latched == 2
+    evidence.reset()
+    assert not evidence.latched and evidence.n_latched == 0
+    assert not evidence.update(20.9, 20.0, 3.0)
+
+
 @pytest.mark.parametrize("config, value", [(LinearMPCConfig, -0.1), (LinearMPCConfig, np.nan),
                                            (NNMPCConfig, np.inf), (NMPCConfig, -1.0)])
 def test_peak_margin_is_checked(config, value):
@@ -117,11 +178,15 @@ def test_peak_margin_is_checked(config, value):
 
 @pytest.mark.parametrize("make", [lambda c: LinearMPC(config=LinearMPCConfig(**c)),
                                   lambda c: IdealNMPC(config=NMPCConfig(**c))])
-def test_nominal_reachable_setpoints_are_never_limited(make):
-    # the near-peak staircase up to 21.6 (peak 21.666): reachable, so untouched
+@pytest.mark.parametrize("gated", [True, False])
+def test_nominal_reachable_setpoints_are_never_limited(make, gated):
+    # the near-peak staircase up to 21.6 (peak 21.666): reachable, so untouched, by the
+    # default (gated) guard and by the guard without the evidence alike
     from cstrctl.scenarios import scenario
     sc = scenario("near-peak", n_samples=400)
-    on, off = make({"peak_margin": 0.05}), make({})
+    on, off = make({"peak_margin": 0.05}), make({"peak_margin": None})
+    if not gated:
+        on._evidence = None         # the guard limits whatever is above its estimate
     a = run_closed_loop(CSTR(), on, sc)
     b = run_closed_loop(CSTR(), off, sc)
     assert on.n_setpoint_limited == 0 and off.n_setpoint_limited == 0
@@ -156,14 +221,39 @@ def test_the_nnmpc_holds_every_reachable_setpoint(control_model, mismatch):
 
 TRAPS = [{"Cb1": 0.9}, {"Cb1": 0.85}, {"k1": 1.1, "Cb1": 0.95, "w2": 0.9}]
 
+#: Members of the mismatch family (scenarios.mismatch_family: k1, k2, Cb1, w2 at x0.8 and
+#: x1.2, Cb1 at x0.9 and x1.1, four of its combined ones): peaks from 16.4 (at w1 1.04)
+#: to 27.0 (at w1 2.22) against the nominal 21.67 (at 1.43), so every controller's own
+#: estimate of the peak is off, below or above; the low ones make 21.0 an unreachable
+#: setpoint before the reachable one near the peak (the trap).
+FAMILY = [mismatch_family()[i] for i in (0, 3, 4, 7, 8, 9, 10, 11, 16, 19, 20, 21, 22, 25)]
+
+
+def _label(m):
+    return ",".join(f"{k}{v:g}" for k, v in m.items()) or "nominal"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mismatch", FAMILY, ids=_label)
+def test_the_default_linear_mpc_holds_every_reachable_setpoint(mismatch):
+    # the guard on by default, gated by the loop's evidence: neither trapped where the
+    # peak falls nor biased where it rises above the controller's estimate of it
+    controller = LinearMPC()
+    m = _run(controller, mismatch).metrics()
+    assert m.n_saturated_reachable == 0, [(s.setpoint, s.offset) for s in m.segments]
+    assert m.max_abs_offset_reachable <= 0.02, [(s.setpoint, s.offset) for s in m.segments]
+    assert m.n_failed == 0
+    if m.n_unreachable == 0:            # nothing to limit: the guard never engaged
+        assert controller.n_setpoint_limited == 0
+
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mismatch", TRAPS)
 def test_the_guard_frees_the_linear_mpc_from_the_trap(mismatch):
-    guarded = _run(LinearMPC(config=LinearMPCConfig(peak_margin=0.05)), mismatch).metrics()
+    guarded = _run(LinearMPC(), mismatch).metrics()         # on by default
     assert guarded.n_saturated_reachable == 0
     assert guarded.max_abs_offset_reachable <= 0.02
-    plain = _run(LinearMPC(), mismatch).metrics()        # off by default
+    plain = _run(LinearMPC(config=LinearMPCConfig(peak_margin=None)), mismatch).metrics()
     # trapped (pinned at a bound, or a large offset at a reachable setpoint), or, where it
     # gets back from the falling branch, much later than with the guard (k1 1.1, Cb1
     # 0.95, w2 0.9: IAE 461 against 302)
@@ -172,18 +262,11 @@ def test_the_guard_frees_the_linear_mpc_from_the_trap(mismatch):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the linear MPC's additive offset under-estimates "
-                                       "a peak the mismatch raises or moves (offset 0.08 "
-                                       "at Cb1 x1.1, 0.028 at w2 x1.2): why its guard is "
-                                       "off by default")
-@pytest.mark.parametrize("mismatch", [{"Cb1": 1.1}, {"w2": 1.2}])
-def test_the_linear_mpc_guard_holds_a_raised_peak(mismatch):
-    m = _run(LinearMPC(config=LinearMPCConfig(peak_margin=0.05)), mismatch).metrics()
-    assert m.max_abs_offset_reachable <= 0.02
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("mismatch", [{"Cb1": 0.9}, {"Cb1": 0.85}, {"k1": 1.2}])
+@pytest.mark.parametrize("mismatch", [{"Cb1": 0.9}, {"Cb1": 0.85}, {"Cb1": 0.8}, {"k1": 1.2},
+                                      {"k2": 0.8}, {"Cb1": 1.1}, FAMILY[-4]], ids=_label)
 def test_the_ideal_nmpc_is_not_trapped_either(mismatch):
-    m = _run(IdealNMPC(config=NMPCConfig(peak_margin=0.05)), mismatch).metrics()
+    # on by default; the ideal NMPC is not offset-free (nominal model, true state), so
+    # only the pinning is asked of it
+    m = _run(IdealNMPC(), mismatch).metrics()
     assert m.n_saturated_reachable == 0
+    assert m.n_failed == 0

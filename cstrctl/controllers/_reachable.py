@@ -52,7 +52,7 @@ PEAK_INPUT_BAND = 0.2
 #: :data:`EVIDENCE_ERROR` below the setpoint and rose less than :data:`EVIDENCE_RISE`
 #: while the input rose by :data:`EVIDENCE_PUSH` or more (or sat on its upper bound).
 EVIDENCE_WINDOW = 20.0
-EVIDENCE_FILTER_TIME = 2.0
+EVIDENCE_FILTER_TIME = 4.0
 EVIDENCE_ERROR = 0.05
 EVIDENCE_RISE = 0.01
 EVIDENCE_PUSH = 0.05
