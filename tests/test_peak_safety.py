@@ -20,6 +20,7 @@ from cstrctl.controllers import (
     LinearMPCConfig,
     NMPCConfig,
     NNMPCConfig,
+    PIController,
 )
 from cstrctl.controllers._reachable import (
     ParallelPlantOffset,
@@ -191,6 +192,36 @@ def test_nominal_reachable_setpoints_are_never_limited(make, gated):
     b = run_closed_loop(CSTR(), off, sc)
     assert on.n_setpoint_limited == 0 and off.n_setpoint_limited == 0
     np.testing.assert_allclose(a.u, b.u, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["near-peak", "falling-branch", "steps"])
+def test_the_pi_guard_leaves_nominal_scenarios_alone(name):
+    from cstrctl.scenarios import scenario
+    sc = scenario(name, n_samples=1500)
+    on, off = PIController.simc(), PIController.simc(peak_guard=False)
+    a, b = run_closed_loop(CSTR(), on, sc), run_closed_loop(CSTR(), off, sc)
+    assert on.n_input_capped == 0 and on.peak_input == pytest.approx(CSTR().peak().w1)
+    np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_a_falling_branch_pi_has_no_peak_guard():
+    # a negative gain (tuned beyond the peak) lowers the input to raise the output
+    assert PIController.simc(w1=3.0).peak_input is None
+
+
+@pytest.mark.parametrize("mismatch", [{"Cb1": 0.9}, {"Cb1": 0.85}, {"Cb1": 0.8},
+                                      {"k1": 1.055, "k2": 0.908, "Cb1": 0.816,
+                                       "Cb2": 0.807, "w2": 1.125}])
+def test_the_pi_guard_frees_it_from_the_trap(mismatch):
+    # the PI is fast enough for the default suite: unreachable 21.0 first, then the
+    # reachable setpoint just below the true peak
+    guarded = PIController.simc()
+    m = _run(guarded, mismatch).metrics()
+    plain = _run(PIController.simc(peak_guard=False), mismatch).metrics()
+    assert plain.n_saturated_reachable > 0              # trapped without the guard
+    assert m.n_saturated_reachable == 0 and guarded.n_input_capped > 0
+    assert m.max_abs_offset_reachable < 0.05
+    assert m.iae < 0.75 * plain.iae
 
 
 # ------------------------------------------------------------------ the slow tier

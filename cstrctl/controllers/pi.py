@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cstrctl._validate import check_finite_positive
+from cstrctl.controllers._reachable import PeakEvidence
 from cstrctl.controllers.base import Controller, StepInfo
 from cstrctl.plant import CSTR
 
@@ -222,6 +223,18 @@ class PIController(Controller):
         Where the settings came from (shown in :attr:`label`); set by :meth:`simc`.
     strict : bool, default=False
         Raise on a failed step instead of holding the last input.
+    peak_input : float, optional
+        Safe near the peak: once the loop's own data show it at or past the peak of the
+        steady-state map (:class:`~cstrctl.controllers._reachable.PeakEvidence`: the
+        output stalled below the setpoint while the input pushed up), the input is kept
+        at or below `peak_input` (the peak's ``w1`` of the plant the tuning linearised)
+        until the setpoint changes, and the integrator held by the anti-windup. None
+        (the default here; :meth:`simc` sets it): no guard.
+
+    Attributes
+    ----------
+    n_input_capped : int
+        Steps since the last reset whose input the peak guard capped.
 
     Notes
     -----
@@ -247,7 +260,8 @@ class PIController(Controller):
     name = "pi"
 
     def __init__(self, *, gain, integral_time, dt=0.2, u_min=0.0, u_max=4.0,
-                 anti_windup="conditional", tracking_time=None, tuning=None, strict=False):
+                 anti_windup="conditional", tracking_time=None, tuning=None, strict=False,
+                 peak_input=None):
         super().__init__(dt=dt, u_min=u_min, u_max=u_max, strict=strict)
         if isinstance(gain, bool) or not isinstance(gain, (int, float, np.floating,
                                                             np.integer)):
@@ -265,12 +279,16 @@ class PIController(Controller):
         if tuning is not None and not isinstance(tuning, SIMCTuning):
             raise TypeError(f"`tuning` must be a SIMCTuning; got {type(tuning).__name__}.")
         self.tuning = tuning
+        self.peak_input = (None if peak_input is None
+                           else check_finite_positive("peak_input", peak_input))
+        self._evidence = None if peak_input is None else PeakEvidence(self.dt, self.u_max)
+        self.n_input_capped = 0
         self._integral = None
         self._pending = None
 
     @classmethod
     def simc(cls, plant=None, *, w1=1.0, tau_c=2.0, dt=0.2, u_min=None, u_max=None,
-             anti_windup="conditional", tracking_time=None, strict=False):
+             anti_windup="conditional", tracking_time=None, strict=False, peak_guard=True):
         """A PI controller tuned by :func:`simc_tuning` (defaults: w1 = 1, tau_c = 2 s).
 
         Parameters
@@ -291,6 +309,9 @@ class PIController(Controller):
             Tracking time constant of back-calculation anti-windup (s).
         strict : bool, default=False
             Raise on a failed step instead of applying the fallback input.
+        peak_guard : bool, default=True
+            Cap the input at `plant`'s peak ``w1`` once the loop shows it at or past
+            the peak (``peak_input`` of :class:`PIController`).
 
         Returns
         -------
@@ -303,7 +324,8 @@ class PIController(Controller):
                    u_min=plant.params.u_min if u_min is None else u_min,
                    u_max=plant.params.u_max if u_max is None else u_max,
                    anti_windup=anti_windup, tracking_time=tracking_time, tuning=tuning,
-                   strict=strict)
+                   strict=strict,
+                   peak_input=plant.peak().w1 if peak_guard and tuning.gain > 0 else None)
 
     @property
     def label(self):
@@ -321,7 +343,7 @@ class PIController(Controller):
         """
         return {"gain": self.gain, "integral_time": self.integral_time, "dt": self.dt,
                 "u_min": self.u_min, "u_max": self.u_max, "anti_windup": self.anti_windup,
-                "tracking_time": self.tracking_time,
+                "tracking_time": self.tracking_time, "peak_input": self.peak_input,
                 "tuning": None if self.tuning is None else self.tuning.to_dict()}
 
     def __repr__(self):
@@ -331,21 +353,28 @@ class PIController(Controller):
     def _reset(self, y0, u0, x0):
         self._integral = u0
         self._pending = None
+        self.n_input_capped = 0
+        if self._evidence is not None:
+            self._evidence.reset()
 
     def _compute(self, y_measured, r, x):
         error = r - y_measured
         v = self.gain * error + self._integral
-        self._pending = (error, v)
-        return float(np.clip(v, self.u_min, self.u_max)), StepInfo()
+        u_hi = self.u_max
+        if self._evidence is not None and self._evidence.update(r, y_measured, self.u_last):
+            u_hi = min(u_hi, max(self.peak_input, self.u_min))
+            self.n_input_capped += v > u_hi
+        self._pending = (error, v, u_hi)
+        return float(np.clip(v, self.u_min, u_hi)), StepInfo()
 
     def _commit(self, u):
         if self._pending is None:  # failed step: the integrator is left alone
             return
-        error, v = self._pending
+        error, v, u_hi = self._pending
         self._pending = None
         increment = self.gain * self.dt / self.integral_time * error
         if self.anti_windup == "conditional":
-            if (v > self.u_max and increment > 0) or (v < self.u_min and increment < 0):
+            if (v > u_hi and increment > 0) or (v < self.u_min and increment < 0):
                 increment = 0.0
         elif self.anti_windup == "back-calculation":
             increment += self.dt / self.tracking_time * (u - v)
