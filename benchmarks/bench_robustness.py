@@ -11,11 +11,14 @@ Prints one row per scenario x noise x controller: IAE, TV(u), the worst offset a
 reachable setpoints, the reachable segments that end with the input on a bound (pinned),
 the largest settling time at reachable setpoints (inf: one never settles), the
 unreachable setpoints, failed steps, the median ms per step and the steps whose setpoint
-the peak guard limited (``peak_margin``: on in the NNMPC, ``--no-guard`` turns it off;
-off by default in the linear and ideal MPC, on in ``lmpc-guard`` and ``nmpc-guard``). A
-second table runs the noisy nominal scenarios (``noise_scenarios`` of ``disturbance``
-and ``steps``, sigma 0.01, 0.02, 0.05, seeds 0-2) and prints, per scenario and level,
-the mean over the seeds and the NNMPC / linear MPC ratios of IAE and TV(u).
+the peak guard limited (``peak_margin``, on by default in every MPC: in the linear and
+the ideal MPC gated by the loop's evidence of being at or past the peak, ``PeakEvidence``;
+``lmpc-ungated`` and ``nmpc-ungated`` are the guard without the gate, as it was before;
+for the PI the steps whose input its guard capped; ``--no-guard`` turns every guard
+off, ``*-noguard`` one controller's). A second table runs the noisy nominal scenarios
+(``noise_scenarios`` of ``disturbance`` and ``steps``, sigma 0.01, 0.02, 0.05, seeds
+0-2) and prints, per scenario and level, the mean over the seeds and the NNMPC / linear
+MPC ratios of IAE and TV(u).
 
 Run from the repository root (it takes several minutes on a loaded machine)::
 
@@ -60,19 +63,24 @@ from cstrctl.scenarios import (
 from cstrctl.simulation import run_closed_loop
 
 #: The benchmark's mismatch family: nominal, single factors that move the peak down or
-#: up, one that makes 21.0 unreachable (Cb1 x0.9) and two combined ones.
+#: up, three that make 21.0 unreachable (k2 x0.8, Cb1 x0.9, x0.8) and three combined ones
+#: (the first of them puts the peak at 16.4 with w1 1.04, far below the nominal model's).
 MISMATCHES = (
     {},
     {"k1": 1.1},
     {"w2": 1.2},
     {"k2": 0.9},
+    {"k2": 0.8},
+    {"k2": 1.2},
     {"Cb1": 1.1},
     {"Cb1": 0.9},
+    {"Cb1": 0.8},
+    {"k1": 1.055, "k2": 0.908, "Cb1": 0.816, "Cb2": 0.807, "w2": 1.125},
     {"k1": 1.165, "k2": 1.043, "Cb1": 1.092, "Cb2": 1.017, "w2": 1.174},
     {"k1": 1.1, "Cb1": 0.95, "w2": 0.9},
 )
-CONTROLLERS = ("pi", "lmpc", "lmpc-guard", "nmpc", "nmpc-guard", "nnmpc", "nnmpc-parallel",
-               "nnmpc-none")
+CONTROLLERS = ("pi", "pi-noguard", "lmpc", "lmpc-noguard", "lmpc-ungated", "nmpc",
+               "nmpc-noguard", "nmpc-ungated", "nnmpc", "nnmpc-parallel", "nnmpc-none")
 NOISY_BASES = ("disturbance", "steps")
 NOISY_SEEDS = (0, 1, 2)
 DEFAULT_MODEL = Path("/tmp/cstrctl-bench-control-model.npz")
@@ -91,14 +99,24 @@ def control_model(path):
     return model
 
 
+def ungated(controller):
+    """The controller with its peak guard always engaged (no PeakEvidence gate)."""
+    controller._evidence = None
+    return controller
+
+
 def factories(names, model, guard=True):
     g = {} if guard else {"peak_margin": None}
+    off = {"peak_margin": None}
     make = {
-        "pi": PIController.simc,
+        "pi": lambda: PIController.simc(peak_guard=guard),
+        "pi-noguard": lambda: PIController.simc(peak_guard=False),
         "lmpc": lambda: LinearMPC(config=LinearMPCConfig(**g)),
-        "lmpc-guard": lambda: LinearMPC(config=LinearMPCConfig(peak_margin=0.05)),
+        "lmpc-noguard": lambda: LinearMPC(config=LinearMPCConfig(**off)),
+        "lmpc-ungated": lambda: ungated(LinearMPC()),
         "nmpc": lambda: IdealNMPC(config=NMPCConfig(**g)),
-        "nmpc-guard": lambda: IdealNMPC(config=NMPCConfig(peak_margin=0.05)),
+        "nmpc-noguard": lambda: IdealNMPC(config=NMPCConfig(**off)),
+        "nmpc-ungated": lambda: ungated(IdealNMPC()),
         "nnmpc": lambda: NNMPC(model, NNMPCConfig(**g)),
         "nnmpc-parallel": lambda: NNMPC(model, NNMPCConfig(bias_correction="parallel",
                                                            **g)),
@@ -108,11 +126,13 @@ def factories(names, model, guard=True):
 
 
 def run(plant, controller, sc):
-    """The closed loop and the steps its peak guard limited (the warning silenced)."""
+    """The closed loop and the steps its peak guard limited or capped (the warning
+    silenced)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ReachabilityWarning)
         res = run_closed_loop(plant, controller, sc)
-    return res, getattr(controller, "n_setpoint_limited", 0)
+    limited = getattr(controller, "n_setpoint_limited", None)
+    return res, getattr(controller, "n_input_capped", 0) if limited is None else limited
 
 
 def noisy_table(plant, makers):
@@ -146,8 +166,8 @@ def fmt(value, width, digits):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS,
-                        default=["pi", "lmpc", "lmpc-guard", "nmpc", "nnmpc",
-                                 "nnmpc-parallel"])
+                        default=["pi", "lmpc", "lmpc-noguard", "lmpc-ungated", "nmpc",
+                                 "nnmpc", "nnmpc-parallel"])
     parser.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.01, 0.05],
                         help="measurement-noise standard deviations (mol/l)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise")
@@ -158,8 +178,8 @@ def main(argv=None):
     parser.add_argument("--model", type=Path, default=DEFAULT_MODEL,
                         help="cached control model (.npz), fitted and saved if absent")
     parser.add_argument("--no-guard", action="store_true",
-                        help="peak_margin=None in every MPC (the controllers before the "
-                             "peak guard)")
+                        help="no peak guard in any controller (peak_margin=None, "
+                             "peak_guard=False: the controllers before the peak guard)")
     parser.add_argument("--skip-mismatch", action="store_true",
                         help="only the noisy nominal scenarios")
     parser.add_argument("--skip-noisy", action="store_true",
@@ -198,7 +218,7 @@ def main(argv=None):
           "settleR: largest settling time at reachable setpoints (inf: one never "
           "settles); unr: unreachable setpoints (flagged, not scored); h_max: highest "
           "level (the peak's level is about 59 nominally; 420 at w1 = 4); lim: steps whose "
-          "setpoint the peak guard limited")
+          "setpoint the peak guard limited (PI: whose input it capped)")
     if not args.skip_noisy:
         noisy_table(plant, makers)
 
