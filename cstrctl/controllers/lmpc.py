@@ -45,13 +45,19 @@ class LinearMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
-    peak_margin : float or None, default=None
-        The setpoint kept this far below the reachable maximum the controller estimates,
-        as in :class:`~cstrctl.controllers.NNMPCConfig`. Off by default here: its offset,
-        taken from the nominal plant simulated beside it, is additive, and under a
-        mismatch that raises the peak it under-estimates it (Cb1 x1.1: a reachable
-        setpoint 0.1 below the true peak held with an offset of 0.08); on (0.05), it frees
-        the loop from the falling-branch trap (Cb1 x0.9, ``bench_robustness.py``).
+    peak_margin : float or None, default=0.05
+        The setpoint kept this far below the reachable maximum the controller estimates
+        (its nominal model's peak plus the offset of the plant from that model simulated
+        beside it), as in :class:`~cstrctl.controllers.NNMPCConfig`, and the input at or
+        below the model's peak input while it is limited. Gated by the loop's own data
+        (:class:`~cstrctl.controllers._reachable.PeakEvidence`): it engages only once the
+        output has stalled below the setpoint while the input pushed up, until the
+        setpoint changes. So a mismatch that raises the peak above the estimate (additive,
+        it under-estimates such a peak: ungated, Cb1 x1.1 held a reachable setpoint 0.1
+        below the true peak 0.08 short of it) leaves the offset-free tracking of a
+        reachable setpoint untouched, while an unreachable one no longer drives the loop
+        onto the falling branch (the trap of ``bench_robustness.py``).
+        None turns the guard off.
     operating_input : float, default=1.0
         Input ``w1`` of the steady state the plant is linearised at (the upper branch
         where there are several).
