@@ -261,7 +261,7 @@ FAMILY = [mismatch_family()[i] for i in (0, 3, 4, 7, 8, 9, 10, 11, 16, 19, 20, 2
 
 
 def _label(m):
-    return ",".join(f"{k}{v:g}" for k, v in m.items()) or "nominal"
+    return ",".join(f"{k}x{v:g}" for k, v in m.items()) or "nominal"
 
 
 @pytest.mark.slow
@@ -301,3 +301,28 @@ def test_the_ideal_nmpc_is_not_trapped_either(mismatch):
     m = _run(IdealNMPC(), mismatch).metrics()
     assert m.n_saturated_reachable == 0
     assert m.n_failed == 0
+
+
+#: The NNMPC's known misses on the family (numbers from bench_robustness.py's model):
+#: its model puts the peak at w1 2.0 (21.89), so after an unreachable 21.0 its guard
+#: caps at 2.0, far past a true peak at 1.04, and at the reachable 16.27 below its own
+#: estimate it creeps the input up to the bound while holding the output near the
+#: setpoint (pinned, offset 0.40); Cb1 x1.2 and the last combined member are not
+#: trapped (never limited) but still 0.07 off 20.0 after the 6.5 step down from the
+#: raised peak (item 3, not the guard).
+_NNMPC_MISSES = {
+    _label(FAMILY[10]): "model peak input 2.0 against the true 1.04: pinned, offset 0.40",
+    _label(FAMILY[7]): "not trapped; 0.073 off 20.0 after the step down from 26.56",
+    _label(FAMILY[13]): "not trapped; 0.066 off 20.0 after the step down from 26.89",
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mismatch", [
+    pytest.param(m, id=_label(m), marks=pytest.mark.xfail(reason=_NNMPC_MISSES[_label(m)]))
+    if _label(m) in _NNMPC_MISSES else pytest.param(m, id=_label(m))
+    for m in FAMILY if m not in PEAK_MISMATCHES])
+def test_the_nnmpc_over_the_family(control_model, mismatch):
+    m = _run(NNMPC(control_model), mismatch).metrics()
+    assert m.n_saturated_reachable == 0, [(s.setpoint, s.offset) for s in m.segments]
+    assert m.max_abs_offset_reachable <= 0.02, [(s.setpoint, s.offset) for s in m.segments]
