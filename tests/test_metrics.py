@@ -163,7 +163,8 @@ RUNAWAY_MISMATCHES = [{"Cb1": 0.9}, {"Cb1": 0.85}, {"k1": 1.2, "k2": 0.8}]
 @pytest.mark.parametrize("mismatch", RUNAWAY_MISMATCHES, ids=mismatch_label)
 def test_a_loop_pinned_on_the_falling_branch_is_scored(mismatch):
     sc = mismatch_scenario(mismatch)
-    res = run_closed_loop(PLANT, PIController.simc(), sc)
+    # without its peak guard (on by default since issue 14 item 4, it frees the PI)
+    res = run_closed_loop(PLANT, PIController.simc(peak_guard=False), sc)
     m = res.metrics()
     assert not m.segments[0].reachable
     pinned = [s for s in m.segments if s.reachable and s.saturated and s.scored]
