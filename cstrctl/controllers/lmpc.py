@@ -20,6 +20,7 @@ from cstrctl.controllers._cost import HorizonCost
 from cstrctl.controllers._reachable import (
     PLANT_OFFSET_TIME,
     ParallelPlantOffset,
+    PeakEvidence,
     PeakGuard,
 )
 from cstrctl.controllers._receding import MPCSolution, RecedingHorizonMixin
@@ -44,13 +45,19 @@ class LinearMPCConfig(MPCConfig):
         :class:`~cstrctl.controllers.MPCConfig`.
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
-    peak_margin : float or None, default=None
-        The setpoint kept this far below the reachable maximum the controller estimates,
-        as in :class:`~cstrctl.controllers.NNMPCConfig`. Off by default here: its offset,
-        taken from the nominal plant simulated beside it, is additive, and under a
-        mismatch that raises the peak it under-estimates it (Cb1 x1.1: a reachable
-        setpoint 0.1 below the true peak held with an offset of 0.08); on (0.05), it frees
-        the loop from the falling-branch trap (Cb1 x0.9, ``bench_robustness.py``).
+    peak_margin : float or None, default=0.05
+        The setpoint kept this far below the reachable maximum the controller estimates
+        (its nominal model's peak plus the offset of the plant from that model simulated
+        beside it), as in :class:`~cstrctl.controllers.NNMPCConfig`, and the input at or
+        below the model's peak input while it is limited. Gated by the loop's own data
+        (:class:`~cstrctl.controllers._reachable.PeakEvidence`): it engages only once the
+        output has stalled below the setpoint while the input pushed up, until the
+        setpoint changes. So a mismatch that raises the peak above the estimate (additive,
+        it under-estimates such a peak: ungated, Cb1 x1.1 held a reachable setpoint 0.1
+        below the true peak 0.08 short of it) leaves the offset-free tracking of a
+        reachable setpoint untouched, while an unreachable one no longer drives the loop
+        onto the falling branch (the trap of ``bench_robustness.py``).
+        None turns the guard off.
     operating_input : float, default=1.0
         Input ``w1`` of the steady state the plant is linearised at (the upper branch
         where there are several).
@@ -66,7 +73,7 @@ class LinearMPCConfig(MPCConfig):
         OSQP iteration limit, at most :data:`~cstrctl.controllers.config.MAX_ITER`.
     """
 
-    peak_margin: float | None = None
+    peak_margin: float | None = 0.05
     operating_input: float = 1.0
     state_noise: float = 1e-4
     disturbance_noise: float = 1e-2
@@ -202,6 +209,8 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         # the nominal plant's steady-state map, for the peak guard
         self._guard = None if c.peak_margin is None else PeakGuard.from_plant(
             plant, c.peak_margin, dt=c.dt, offset_time=PLANT_OFFSET_TIME)
+        # engaged only on the loop's evidence of being at or past the peak
+        self._evidence = PeakEvidence(c.dt, c.u_max)
         # the nominal plant simulated on the applied inputs, for the guard's offset
         self._offset = ParallelPlantOffset(plant, c.dt)
         # the first solve compiles the parameter map (tens of ms): do it now, not in a step
@@ -291,7 +300,7 @@ class LinearMPC(RecedingHorizonMixin, Controller):
             warm = np.concatenate([self._plan[1:], self._plan[-1:]])
         r = self._take_reference(r)
         if self._guard is not None:
-            r = self._limit_reference(r, self._offset.offset(y_measured))
+            r = self._limit_reference(r, self._offset.offset(y_measured), y=y_measured)
         solution = self._solve(kf.dx, kf.d, r, self.u_last, warm)
         if solution.success and self._u_cap is not None:
             solution.u = np.minimum(solution.u, max(self._u_cap, self.config.u_min))
