@@ -6,7 +6,9 @@ by :class:`Report` and written with matplotlib's ``PdfPages``; each figure can a
 saved as a PNG file.
 
 - ``_pages.py``: :class:`Report`, text and table pages (wrapped text, per-column number
-  formats, every page A4 landscape), PNG files;
+  formats, every page A4 landscape);
+- ``_render.py``: drawing the pages into the PDF and PNG files, each figure laid out once,
+  in this process or on worker processes whose PDFs are merged in order;
 - ``_findings.py``: the findings of a run in sentences, from its summary alone (the
   report's first page);
 - ``_identification.py``: the identification pages, tables and the page on which model
@@ -36,8 +38,8 @@ from cstrctl.reports._pages import (
     layout_text,
     table_figure,
     text_figure,
-    write_png,
 )
+from cstrctl.reports._render import write_png
 
 __all__ = [
     "COLOURS",

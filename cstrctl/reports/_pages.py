@@ -1,7 +1,8 @@
-"""The pages of a report: text and table pages, PNG files and :class:`Report`.
+"""The pages of a report: text and table pages and :class:`Report`.
 
 A page is a matplotlib figure (or a function making one); :class:`Report` assembles them
-in order and writes them with matplotlib's ``PdfPages``, each also as a PNG file.
+in order and writes them with matplotlib's ``PdfPages``, each also as a PNG file, in this
+process or on worker processes (``_render.py``).
 """
 
 from __future__ import annotations
@@ -12,8 +13,12 @@ import os
 import textwrap
 import warnings
 
+from cstrctl._validate import check_int
+from cstrctl.data import atomic_write
+from cstrctl.reports._render import render_pages, render_parallel, split_pages
+
 __all__ = ["PAGE_SIZE", "Report", "column_formats", "layout_text", "table_figure",
-           "text_figure", "write_png"]
+           "text_figure"]
 
 #: Page size of text and table pages (inches, A4 landscape).
 PAGE_SIZE = (11.69, 8.27)
@@ -260,21 +265,6 @@ def _table_layout(header, cells, col_widths, box):
     return [c / sum(chars) for c in chars], max(5.0, size)
 
 
-def write_png(fig, path, *, dpi=110):
-    """Save `fig` as a PNG file at `path`.
-
-    Parameters
-    ----------
-    fig : matplotlib.figure.Figure
-        The figure.
-    path : str or os.PathLike
-        The file to write.
-    dpi : float, default=110
-        Resolution.
-    """
-    fig.savefig(os.fspath(path), dpi=dpi, format="png")
-
-
 def _to_page_size(fig):
     """Give `fig` the report's page size, :data:`PAGE_SIZE`, laying it out again.
 
@@ -347,8 +337,13 @@ class Report:
             raise ValueError(f"a page named {name!r} exists already.")
         self._pages.append((name, page, bool(png)))
 
-    def write(self, folder, *, pdf_name="report.pdf", metadata=None, dpi=100):
+    def write(self, folder, *, pdf_name="report.pdf", metadata=None, dpi=100, n_workers=1):
         """Write ``pdf_name`` and the PNG files into `folder`.
+
+        With more than one worker the pages are split into contiguous parts of about equal
+        cost, each drawn on a worker process (joblib's loky) into a PDF of its own, and
+        the parts are merged in order into one PDF with the same pages and metadata
+        (:func:`~cstrctl.reports._render.render_parallel`). The PDF is written atomically.
 
         Parameters
         ----------
@@ -359,31 +354,27 @@ class Report:
             PDF metadata (``Subject``, ``Keywords``, ...).
         dpi : float, default=100
             Resolution of the PNG files.
+        n_workers : int, default=1
+            Worker processes drawing the pages (1: this process, in order).
 
         Returns
         -------
         dict
             ``{"pdf": path, "pngs": [paths], "n_pages": int}``.
         """
-        import matplotlib.pyplot as plt  # matplotlib only when drawing
-        from matplotlib.backends.backend_pdf import PdfPages
+        from matplotlib.backends.backend_pdf import PdfPages  # matplotlib only when drawing
 
+        n_workers = check_int("n_workers", n_workers, minimum=1, maximum=64)
         folder = os.fspath(folder)
         pdf_path = os.path.join(folder, pdf_name)
-        pngs = []
         info = {"Title": self.title, "Creator": "cstrctl", **(metadata or {})}
-        with PdfPages(pdf_path, metadata=info) as pdf:
-            for name, page, png in self._pages:
-                fig = page() if callable(page) else page
-                try:
-                    _to_page_size(fig)
-                    pdf.savefig(fig)
-                    fig.set_layout_engine("none")  # keep the layout just computed
-                    if png:
-                        path = os.path.join(folder, f"{name}.png")
-                        write_png(fig, path, dpi=dpi)
-                        pngs.append(path)
-                finally:
-                    plt.close(fig)
-            n_pages = pdf.get_pagecount()
+        parts = split_pages(self._pages, n_workers)
+        if len(parts) > 1:
+            pngs, n_pages = render_parallel(parts, pdf_path, folder, dpi=dpi, metadata=info,
+                                            to_page_size=_to_page_size)
+        else:
+            with atomic_write(pdf_path) as fh, PdfPages(fh, metadata=info) as pdf:
+                pngs = render_pages(self._pages, pdf, folder, dpi=dpi,
+                                    to_page_size=_to_page_size)
+                n_pages = pdf.get_pagecount()
         return {"pdf": pdf_path, "pngs": pngs, "n_pages": n_pages}

@@ -23,7 +23,7 @@ from cstrctl import reports
 from cstrctl.plant import OUTFLOW_COEFF
 from cstrctl.workflow.config import RunConfig
 from cstrctl.workflow.result import RunResult
-from cstrctl.workflow.stages import _n_units, _Progress
+from cstrctl.workflow.stages import N_WORKERS, _n_units, _Progress
 
 __all__ = ["build_report", "execute", "git_commit", "run", "run_metadata", "run_warnings",
            "summary_dict"]
@@ -436,7 +436,7 @@ def run(config=None, out_dir="reports", *, quick=False, progress=None):
         start = time.perf_counter()
         summary = summary_dict(result)
         report = build_report(result, summary)
-        written = report.write(tmp, metadata={"Subject": "cstrctl run"})
+        written = report.write(tmp, metadata={"Subject": "cstrctl run"}, n_workers=N_WORKERS)
         timings["report"] = round(time.perf_counter() - start, 3)
         _log.info("report done in %.1f s", timings["report"])
         models = _write_models(result.models, tmp)

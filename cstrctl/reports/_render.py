@@ -1,0 +1,224 @@
+"""Drawing a report's pages: each figure once for its PNG and once for the PDF, on workers.
+
+:func:`render_pages` draws pages into one PDF (matplotlib's ``PdfPages``) and their PNG
+files; :func:`render_parallel` splits the pages into contiguous parts of about equal cost,
+draws each part on a worker process (joblib's loky) into a PDF of its own and merges the
+parts in order into one PDF (pypdf), written atomically.
+
+Why each page costs what it does (profiled on the run report, docs/design.md section 4):
+matplotlib's text layout and tick labels, not the data. A page with a layout engine
+(constrained layout) used to be laid out and drawn three times by ``savefig`` (a dry draw
+for the layout, the PDF, then the PNG's draw): here the PNG's Agg draw lays it out, the
+PNG is written from that canvas's pixels (fast zlib level), and the PDF is drawn once
+with the layout kept.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+import warnings
+
+import numpy as np
+
+from cstrctl.data import atomic_write
+
+__all__ = ["render_pages", "render_parallel", "split_pages", "write_png"]
+
+#: zlib level of the PNG files: 1 writes them about 3x faster than PIL's default 6, for
+#: files about 7 % larger.
+PNG_COMPRESS_LEVEL = 1
+
+#: Relative drawing cost of a page with a PNG file (drawn twice) to one without.
+_PNG_COST = 1.7
+
+
+def write_png(fig, path, *, dpi=110):
+    """Draw `fig` with Agg at `dpi` and save its pixels as a PNG file at `path`.
+
+    A figure with a layout engine is laid out by this draw; the layout is kept for a
+    later draw of the same figure (the PDF page).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or os.PathLike
+        The file to write (atomically: :func:`cstrctl.data.atomic_write`).
+    dpi : float, default=110
+        Resolution.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # matplotlib: only drawing
+    from PIL import Image  # matplotlib's own dependency, for the PNG encoding
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
+    canvas.draw()
+    pixels = np.asarray(canvas.buffer_rgba())
+    with atomic_write(path) as fh:
+        Image.fromarray(pixels).save(fh, format="png", compress_level=PNG_COMPRESS_LEVEL)
+
+
+def _keep_layout(fig):
+    """Lay `fig` out (if a layout engine would) and keep that layout: no engine after."""
+    import matplotlib  # matplotlib only when drawing
+
+    if fig.get_layout_engine() is not None:
+        fig.draw_without_rendering()
+    with matplotlib.rc_context({"figure.autolayout": False,
+                                "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)  # None, not 'none': savefig then skips its dry draw
+
+
+def render_pages(pages, pdf, folder, *, dpi, to_page_size):
+    """Draw `pages` into the open ``PdfPages`` `pdf` and their PNG files into `folder`.
+
+    Every figure is closed as soon as its page is written.
+
+    Parameters
+    ----------
+    pages : list of tuple
+        ``(name, figure or factory, png)`` in order.
+    pdf : matplotlib.backends.backend_pdf.PdfPages
+        The PDF to append to.
+    folder : str
+        Folder of the PNG files (``name.png``).
+    dpi : float
+        Resolution of the PNG files.
+    to_page_size : callable
+        ``fig -> None`` giving a figure the page's size.
+
+    Returns
+    -------
+    list of str
+        The PNG files written.
+    """
+    import matplotlib.pyplot as plt  # matplotlib only when drawing
+
+    pngs = []
+    for name, page, png in pages:
+        fig = page() if callable(page) else page
+        try:
+            to_page_size(fig)
+            if png:
+                path = os.path.join(folder, f"{name}.png")
+                write_png(fig, path, dpi=dpi)
+                pngs.append(path)
+            _keep_layout(fig)
+            pdf.savefig(fig)
+        finally:
+            plt.close(fig)
+    return pngs
+
+
+def split_pages(pages, n_parts):
+    """Split `pages` into at most `n_parts` contiguous parts of about equal drawing cost.
+
+    A page with a PNG file counts :data:`_PNG_COST` times one without. No part is empty.
+
+    Parameters
+    ----------
+    pages : list of tuple
+        ``(name, figure or factory, png)``.
+    n_parts : int
+        Largest number of parts.
+
+    Returns
+    -------
+    list of list
+        The parts, in order; together exactly `pages`.
+    """
+    costs = [_PNG_COST if png else 1.0 for _, _, png in pages]
+    total = sum(costs)
+    parts, current, done = [], [], 0.0
+    for page, cost in zip(pages, costs, strict=True):
+        # close a part when this page would take it further past its share than before
+        share = total * (len(parts) + 1) / n_parts
+        if current and len(parts) < n_parts - 1 and done + cost / 2 > share:
+            parts.append(current)
+            current = []
+        current.append(page)
+        done += cost
+    if current:
+        parts.append(current)
+    return parts
+
+
+def _rc_changes():
+    """The parent's rcParams that differ from matplotlib's defaults (not the backend)."""
+    import matplotlib  # matplotlib only when drawing
+
+    defaults = matplotlib.rcParamsDefault
+    with warnings.catch_warnings():  # reading deprecated keys warns
+        warnings.simplefilter("ignore")
+        return {key: value for key, value in matplotlib.rcParams.items()
+                if not key.startswith("backend") and key in defaults
+                and _differs(value, defaults[key])}
+
+
+def _differs(a, b):
+    try:
+        return bool(a != b)
+    except ValueError:  # arrays
+        return not np.array_equal(a, b)
+
+
+def _render_part(pages, pdf_path, folder, dpi, metadata, to_page_size, rc):
+    """One worker's part: its pages into the PDF `pdf_path`, their PNGs into `folder`."""
+    import matplotlib  # matplotlib only when drawing
+    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    plt.switch_backend("agg")  # a worker draws off screen, whatever its environment says
+    with matplotlib.rc_context(rc), PdfPages(pdf_path, metadata=metadata) as pdf:
+        pngs = render_pages(pages, pdf, folder, dpi=dpi, to_page_size=to_page_size)
+    return pngs
+
+
+def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
+    """Draw each part on a worker process and merge their PDFs in order into `pdf_path`.
+
+    Parameters
+    ----------
+    parts : list of list
+        Contiguous parts of the pages (:func:`split_pages`), one worker each.
+    pdf_path : str
+        The merged PDF, written atomically (nothing half-written on an error).
+    folder : str
+        Folder of the PNG files and of the parts' temporary PDFs (removed after).
+    dpi : float
+        Resolution of the PNG files.
+    metadata : dict
+        The PDF's metadata (``Title``, ``Creator``, ...), also in every part.
+    to_page_size : callable
+        ``fig -> None`` giving a figure the page's size.
+
+    Returns
+    -------
+    tuple
+        ``(pngs, n_pages)``: the PNG files written, in page order, and the merged PDF's
+        page count.
+    """
+    from joblib import Parallel, delayed  # heavy (loky): only when drawing on workers
+    from pypdf import PdfReader, PdfWriter  # only a parallel write merges PDFs
+
+    paths = [os.path.join(folder, f".part-{i}-{uuid.uuid4().hex}.pdf")
+             for i in range(len(parts))]
+    rc = _rc_changes()
+    try:
+        out = Parallel(n_jobs=len(parts), backend="loky", batch_size=1)(
+            delayed(_render_part)(part, path, folder, dpi, metadata, to_page_size, rc)
+            for part, path in zip(parts, paths, strict=True))
+        writer = PdfWriter()
+        for path in paths:
+            writer.append(PdfReader(path))
+        # every part has the report's metadata (with matplotlib's Producer, CreationDate)
+        writer.add_metadata(dict(PdfReader(paths[0]).metadata or {}))
+        with atomic_write(pdf_path) as fh:
+            writer.write(fh)
+        n_pages = len(writer.pages)
+    finally:
+        for path in paths:
+            if os.path.exists(path):
+                os.unlink(path)
+    return [png for pngs in out for png in pngs], n_pages
