@@ -59,11 +59,12 @@ def write_png(fig, path, *, dpi=110):
         Image.fromarray(pixels).save(fh, format="png", compress_level=PNG_COMPRESS_LEVEL)
 
 
-def _keep_layout(fig):
-    """Lay `fig` out (if a layout engine would) and keep that layout: no engine after."""
+def _keep_layout(fig, laid_out):
+    """Lay `fig` out (if a layout engine would and `laid_out` is false: no draw has laid it
+    out yet) and keep that layout: no engine after."""
     import matplotlib  # matplotlib only when drawing
 
-    if fig.get_layout_engine() is not None:
+    if not laid_out and fig.get_layout_engine() is not None:
         fig.draw_without_rendering()
     with matplotlib.rc_context({"figure.autolayout": False,
                                 "figure.constrained_layout.use": False}):
@@ -104,7 +105,7 @@ def render_pages(pages, pdf, folder, *, dpi, to_page_size):
                 path = os.path.join(folder, f"{name}.png")
                 write_png(fig, path, dpi=dpi)
                 pngs.append(path)
-            _keep_layout(fig)
+            _keep_layout(fig, laid_out=png)
             pdf.savefig(fig)
         finally:
             plt.close(fig)
