@@ -5,8 +5,8 @@ files; :func:`render_parallel` splits the pages into contiguous parts of about e
 draws each part on a worker process (joblib's loky) into a PDF of its own and merges the
 parts in order into one PDF (pypdf), written atomically.
 
-Why each page costs what it does (profiled on the run report, docs/design.md section 4):
-matplotlib's text layout and tick labels, not the data. A page with a layout engine
+Where a page's time goes (profiled on the run report): matplotlib's text layout and tick
+labels, not the number of samples drawn. A page with a layout engine
 (constrained layout) used to be laid out and drawn three times by ``savefig`` (a dry draw
 for the layout, the PDF, then the PNG's draw): here the PNG's Agg draw lays it out, the
 PNG is written from that canvas's pixels (fast zlib level), and the PDF is drawn once
