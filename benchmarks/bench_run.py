@@ -4,10 +4,11 @@ Runs :func:`cstrctl.workflow.run` (the full run and/or ``--quick``) into a tempo
 with timers around every stage of :data:`cstrctl.workflow.STAGES`, around the report, and
 around the parts inside the stages (each record, model fit, the sweep, each model's
 validation, each controller's closed loops; the tasks that the stages run on worker
-processes as the stages log them). CPU seconds count this process and its child processes
-(worker processes included, via psutil), so a stage run in parallel shows more CPU than
-wall time; a task's CPU is that of its worker while it ran. Prints one table per run
-and the load average before and after.
+processes as the stages log them, and the parts of the report drawn on workers). CPU
+seconds count this process and its child processes (worker processes included, via
+psutil), so a stage run in parallel shows more CPU than wall time; a task's CPU is that
+of its worker while it ran. Prints one table per run and the load average before and
+after.
 
 Run from the repository root::
 
@@ -127,10 +128,11 @@ def timed_run(quick, out_dir=None):
         if hasattr(stages, part):
             install(stages, part, lambda args, p=part: _label(p, args))
     install(outputs, "build_report", lambda args: "report (build)")
-    logger = logging.getLogger("cstrctl.workflow")
-    handler, level = _Tasks(timer, order), logger.level
-    logger.addHandler(handler)
-    logger.setLevel(logging.DEBUG)
+    loggers = [logging.getLogger(name) for name in ("cstrctl.workflow", "cstrctl.reports")]
+    handler, levels = _Tasks(timer, order), [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.addHandler(handler)
+        logger.setLevel(logging.DEBUG)
     wall, cpu = time.perf_counter(), cpu_seconds()
     try:
         if out_dir is not None:
@@ -141,16 +143,18 @@ def timed_run(quick, out_dir=None):
     finally:
         for (module, name), original in saved.items():
             setattr(module, name, original)
-        logger.removeHandler(handler)
-        logger.setLevel(level)
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.removeHandler(handler)
+            logger.setLevel(level)
     timer.wall["total"] = time.perf_counter() - wall
     timer.cpu["total"] = cpu_seconds() - cpu
     staged = sum(timer.wall[s.removeprefix("stage_")] for s in workflow.STAGES)
     timer.wall["report (build + write)"] = timer.wall["total"] - staged
     timer.cpu["report (build + write)"] = timer.cpu["total"] - sum(
         timer.cpu[s.removeprefix("stage_")] for s in workflow.STAGES)
-    order.append("report (build + write)")
-    order.append("total")
+    parts = [label for label in order if label.startswith("  task report part")]
+    order[:] = [label for label in order if label not in parts]  # under the report's line
+    order += ["report (build + write)", *parts, "total"]
     return timer, order, summary
 
 

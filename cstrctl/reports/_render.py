@@ -15,7 +15,9 @@ with the layout kept.
 
 from __future__ import annotations
 
+import logging
 import os
+import time
 import uuid
 import warnings
 
@@ -24,6 +26,10 @@ import numpy as np
 from cstrctl.data import atomic_write
 
 __all__ = ["render_pages", "render_parallel", "split_pages", "write_png"]
+
+#: One DEBUG record per part drawn on a worker, ``task report part ...: WALL s, CPU s CPU``
+#: (``benchmarks/bench_run.py`` prints them with the stages' tasks).
+_log = logging.getLogger("cstrctl.reports")
 
 #: zlib level of the PNG files: 1 writes them about 3x faster than PIL's default 6, for
 #: files about 7 % larger.
@@ -165,15 +171,17 @@ def _differs(a, b):
 
 
 def _render_part(pages, pdf_path, folder, dpi, metadata, to_page_size, rc):
-    """One worker's part: its pages into the PDF `pdf_path`, their PNGs into `folder`."""
+    """One worker's part: its pages into the PDF `pdf_path`, their PNGs into `folder`;
+    returns the PNG files, the wall and the CPU seconds."""
     import matplotlib  # matplotlib only when drawing
     import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
+    wall, cpu = time.perf_counter(), time.process_time()
     plt.switch_backend("agg")  # a worker draws off screen, whatever its environment says
     with matplotlib.rc_context(rc), PdfPages(pdf_path, metadata=metadata) as pdf:
         pngs = render_pages(pages, pdf, folder, dpi=dpi, to_page_size=to_page_size)
-    return pngs
+    return pngs, time.perf_counter() - wall, time.process_time() - cpu
 
 
 def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
@@ -210,6 +218,9 @@ def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
         out = Parallel(n_jobs=len(parts), backend="loky", batch_size=1)(
             delayed(_render_part)(part, path, folder, dpi, metadata, to_page_size, rc)
             for part, path in zip(parts, paths, strict=True))
+        for i, (part, (_, wall, cpu)) in enumerate(zip(parts, out, strict=True)):
+            _log.debug("task %s: %.2f s, %.2f s CPU",
+                       f"report part {i + 1} ({len(part)} pages)", wall, cpu)
         writer = PdfWriter()
         for path in paths:
             writer.append(PdfReader(path))
@@ -222,4 +233,4 @@ def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
         for path in paths:
             if os.path.exists(path):
                 os.unlink(path)
-    return [png for pngs in out for png in pngs], n_pages
+    return [png for pngs, _, _ in out for png in pngs], n_pages
