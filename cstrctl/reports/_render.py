@@ -22,6 +22,7 @@ import uuid
 import warnings
 
 import numpy as np
+from pypdf import PdfReader, PdfWriter
 
 from cstrctl.data import atomic_write
 
@@ -55,14 +56,14 @@ def write_png(fig, path, *, dpi=110):
         Resolution.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # matplotlib: only drawing
-    from PIL import Image  # matplotlib's own dependency, for the PNG encoding
+    from matplotlib.image import imsave
 
     canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
     fig.set_dpi(dpi)
     canvas.draw()
     pixels = np.asarray(canvas.buffer_rgba())
     with atomic_write(path) as fh:
-        Image.fromarray(pixels).save(fh, format="png", compress_level=PNG_COMPRESS_LEVEL)
+        imsave(fh, pixels, format="png", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
 def _keep_layout(fig, laid_out):
@@ -209,7 +210,6 @@ def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
         page count.
     """
     from joblib import Parallel, delayed  # heavy (loky): only when drawing on workers
-    from pypdf import PdfReader, PdfWriter  # only a parallel write merges PDFs
 
     paths = [os.path.join(folder, f".part-{i}-{uuid.uuid4().hex}.pdf")
              for i in range(len(parts))]
