@@ -1,10 +1,11 @@
 """Drawing a report on worker processes gives the report of one process.
 
-:meth:`Report.write` with ``n_workers > 1`` draws contiguous parts of the pages on loky
-workers and merges their PDFs in order (cstrctl/reports/_render.py). Against one process:
-the same pages in the same order (each page's text), sizes and metadata, the same PNG
-files pixel for pixel, the parent's rcParams on the workers, and nothing half-written when
-a page fails. The split into parts is checked on its own for several page lists.
+:meth:`Report.write` with ``n_workers > 1`` deals the pages to parts drawn on loky workers
+and merges their pages in the report's order (cstrctl/reports/_render.py). Against one
+process: the same pages in the same order (each page's text), sizes and metadata, the
+same PNG files pixel for pixel, the parent's rcParams on the workers, and nothing
+half-written when a page fails. The dealing of pages to parts is checked on its own for
+several page lists.
 """
 
 from __future__ import annotations
@@ -138,14 +139,14 @@ def test_n_workers_is_checked(tmp_path, value, error, match):
 
 @pytest.mark.parametrize("pngs, n_parts", [
     ([True] * 29 + [False] * 8, 2), ([False] * 37, 2), ([True, False] * 10, 3),
-    ([True], 2), ([False, True, True, False, False], 2), ([True] * 5, 8), ([], 2)])
-def test_split_pages_gives_contiguous_parts_of_about_equal_cost(pngs, n_parts):
+    ([True], 2), ([False, True, True, False, False], 2), ([True] * 5, 8), ([], 2),
+    ([False] * 3 + [True] * 9 + [False] * 3 + [True] * 14 + [False] * 2, 2)])
+def test_split_pages_deals_every_page_once_at_about_equal_cost(pngs, n_parts):
     pages = [(f"p{i}", None, png) for i, png in enumerate(pngs)]
     parts = split_pages(pages, n_parts)
-    assert [page for part in parts for page in part] == pages  # contiguous, all, in order
-    assert all(parts) and len(parts) <= min(n_parts, max(len(pages), 1))
-    if len(pages) >= n_parts:
-        assert len(parts) == n_parts
-    costs = [sum(_PNG_COST if png else 1.0 for _, _, png in part) for part in parts]
-    if costs:  # no part is more than one page's cost past an equal share
-        assert max(costs) <= sum(costs) / len(parts) + _PNG_COST
+    assert sorted(i for part in parts for i in part) == list(range(len(pages)))
+    assert all(part == sorted(part) for part in parts)
+    assert all(parts) and len(parts) == min(n_parts, len(pages))
+    costs = [sum(_PNG_COST if pngs[i] else 1.0 for i in part) for part in parts]
+    if costs:  # no part is more than one page's cost past another
+        assert max(costs) - min(costs) <= _PNG_COST

@@ -340,9 +340,9 @@ class Report:
     def write(self, folder, *, pdf_name="report.pdf", metadata=None, dpi=100, n_workers=1):
         """Write ``pdf_name`` and the PNG files into `folder`.
 
-        With more than one worker the pages are split into contiguous parts of about equal
-        cost, each drawn on a worker process (joblib's loky) into a PDF of its own, and
-        the parts are merged in order into one PDF with the same pages and metadata
+        With more than one worker the pages are dealt to parts of about equal cost, each
+        drawn on a worker process (joblib's loky) into a PDF of its own, and the pages are
+        merged in the report's order into one PDF with the same pages and metadata
         (:func:`~cstrctl.reports._render.render_parallel`). The PDF is written atomically.
 
         Parameters
@@ -370,8 +370,8 @@ class Report:
         info = {"Title": self.title, "Creator": "cstrctl", **(metadata or {})}
         parts = split_pages(self._pages, n_workers)
         if len(parts) > 1:
-            pngs, n_pages = render_parallel(parts, pdf_path, folder, dpi=dpi, metadata=info,
-                                            to_page_size=_to_page_size)
+            pngs, n_pages = render_parallel(self._pages, parts, pdf_path, folder, dpi=dpi,
+                                            metadata=info, to_page_size=_to_page_size)
         else:
             with atomic_write(pdf_path) as fh, PdfPages(fh, metadata=info) as pdf:
                 pngs = render_pages(self._pages, pdf, folder, dpi=dpi,

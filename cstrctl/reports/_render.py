@@ -1,9 +1,10 @@
 """Drawing a report's pages: each figure once for its PNG and once for the PDF, on workers.
 
 :func:`render_pages` draws pages into one PDF (matplotlib's ``PdfPages``) and their PNG
-files; :func:`render_parallel` splits the pages into contiguous parts of about equal cost,
-draws each part on a worker process (joblib's loky) into a PDF of its own and merges the
-parts in order into one PDF (pypdf), written atomically.
+files; :func:`render_parallel` deals the pages to parts of about equal cost
+(:func:`split_pages`), draws each part on a worker process (joblib's loky) into a PDF of
+its own and merges the pages in the report's order into one PDF (pypdf), written
+atomically.
 
 Where a page's time goes (profiled on the run report): matplotlib's text layout and tick
 labels, not the number of samples drawn. A page with a layout engine
@@ -120,9 +121,12 @@ def render_pages(pages, pdf, folder, *, dpi, to_page_size):
 
 
 def split_pages(pages, n_parts):
-    """Split `pages` into at most `n_parts` contiguous parts of about equal drawing cost.
+    """Deal `pages` to at most `n_parts` parts of about equal drawing cost.
 
-    A page with a PNG file counts :data:`_PNG_COST` times one without. No part is empty.
+    Each page in turn goes to the part with the least cost so far (the first of equals),
+    so neighbouring pages, which tend to be of one kind (the validation figures, the
+    closed loops), alternate between the parts. A page with a PNG file counts
+    :data:`_PNG_COST` times one without. No part is empty.
 
     Parameters
     ----------
@@ -133,22 +137,15 @@ def split_pages(pages, n_parts):
 
     Returns
     -------
-    list of list
-        The parts, in order; together exactly `pages`.
+    list of list of int
+        Each part's page indices, increasing; together every index once.
     """
-    costs = [_PNG_COST if png else 1.0 for _, _, png in pages]
-    total = sum(costs)
-    parts, current, done = [], [], 0.0
-    for page, cost in zip(pages, costs, strict=True):
-        # close a part when this page would take it further past its share than before
-        share = total * (len(parts) + 1) / n_parts
-        if current and len(parts) < n_parts - 1 and done + cost / 2 > share:
-            parts.append(current)
-            current = []
-        current.append(page)
-        done += cost
-    if current:
-        parts.append(current)
+    parts = [[] for _ in range(min(n_parts, len(pages)))]
+    costs = [0.0] * len(parts)
+    for i, (_, _, png) in enumerate(pages):
+        j = costs.index(min(costs))
+        parts[j].append(i)
+        costs[j] += _PNG_COST if png else 1.0
     return parts
 
 
@@ -185,13 +182,15 @@ def _render_part(pages, pdf_path, folder, dpi, metadata, to_page_size, rc):
     return pngs, time.perf_counter() - wall, time.process_time() - cpu
 
 
-def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
-    """Draw each part on a worker process and merge their PDFs in order into `pdf_path`.
+def render_parallel(pages, parts, pdf_path, folder, *, dpi, metadata, to_page_size):
+    """Draw each part on a worker process and merge their pages in order into `pdf_path`.
 
     Parameters
     ----------
-    parts : list of list
-        Contiguous parts of the pages (:func:`split_pages`), one worker each.
+    pages : list of tuple
+        ``(name, figure or factory, png)`` in order.
+    parts : list of list of int
+        Each worker's page indices (:func:`split_pages`).
     pdf_path : str
         The merged PDF, written atomically (nothing half-written on an error).
     folder : str
@@ -216,16 +215,20 @@ def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
     rc = _rc_changes()
     try:
         out = Parallel(n_jobs=len(parts), backend="loky", batch_size=1)(
-            delayed(_render_part)(part, path, folder, dpi, metadata, to_page_size, rc)
+            delayed(_render_part)([pages[i] for i in part], path, folder, dpi, metadata,
+                                  to_page_size, rc)
             for part, path in zip(parts, paths, strict=True))
         for i, (part, (_, wall, cpu)) in enumerate(zip(parts, out, strict=True)):
             _log.debug("task %s: %.2f s, %.2f s CPU",
                        f"report part {i + 1} ({len(part)} pages)", wall, cpu)
+        readers = [PdfReader(path) for path in paths]
+        where = {i: (j, k) for j, part in enumerate(parts) for k, i in enumerate(part)}
         writer = PdfWriter()
-        for path in paths:
-            writer.append(PdfReader(path))
+        for i in range(len(pages)):  # the pages in the report's order
+            j, k = where[i]
+            writer.add_page(readers[j].pages[k])
         # every part has the report's metadata (with matplotlib's Producer, CreationDate)
-        writer.add_metadata(dict(PdfReader(paths[0]).metadata or {}))
+        writer.add_metadata(dict(readers[0].metadata or {}))
         with atomic_write(pdf_path) as fh:
             writer.write(fh)
         n_pages = len(writer.pages)
@@ -233,4 +236,5 @@ def render_parallel(parts, pdf_path, folder, *, dpi, metadata, to_page_size):
         for path in paths:
             if os.path.exists(path):
                 os.unlink(path)
-    return [png for pngs, _, _ in out for png in pngs], n_pages
+    png_of = {os.path.basename(png): png for pngs, _, _ in out for png in pngs}
+    return [png_of[f"{name}.png"] for name, _, png in pages if png], n_pages
