@@ -1,0 +1,240 @@
+"""Drawing a report's pages: each figure once for its PNG and once for the PDF, on workers.
+
+:func:`render_pages` draws pages into one PDF (matplotlib's ``PdfPages``) and their PNG
+files; :func:`render_parallel` deals the pages to parts of about equal cost
+(:func:`split_pages`), draws each part on a worker process (joblib's loky) into a PDF of
+its own and merges the pages in the report's order into one PDF (pypdf), written
+atomically.
+
+Where a page's time goes (profiled on the run report): matplotlib's text layout and tick
+labels, not the number of samples drawn. A page with a layout engine
+(constrained layout) used to be laid out and drawn three times by ``savefig`` (a dry draw
+for the layout, the PDF, then the PNG's draw): here the PNG's Agg draw lays it out, the
+PNG is written from that canvas's pixels (fast zlib level), and the PDF is drawn once
+with the layout kept.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import uuid
+import warnings
+
+import numpy as np
+from pypdf import PdfReader, PdfWriter
+
+from cstrctl.data import atomic_write
+
+__all__ = ["render_pages", "render_parallel", "split_pages", "write_png"]
+
+#: One DEBUG record per part drawn on a worker, ``task report part ...: WALL s, CPU s CPU``
+#: (``benchmarks/bench_run.py`` prints them with the stages' tasks).
+_log = logging.getLogger("cstrctl.reports")
+
+#: zlib level of the PNG files: 1 writes them about 3x faster than PIL's default 6, for
+#: files about 7 % larger.
+PNG_COMPRESS_LEVEL = 1
+
+#: Relative drawing cost of a page with a PNG file (drawn twice) to one without.
+_PNG_COST = 1.7
+
+
+def write_png(fig, path, *, dpi=110):
+    """Draw `fig` with Agg at `dpi` and save its pixels as a PNG file at `path`.
+
+    A figure with a layout engine is laid out by this draw; the layout is kept for a
+    later draw of the same figure (the PDF page).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or os.PathLike
+        The file to write (atomically: :func:`cstrctl.data.atomic_write`).
+    dpi : float, default=110
+        Resolution.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # matplotlib: only drawing
+    from matplotlib.image import imsave
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
+    canvas.draw()
+    pixels = np.asarray(canvas.buffer_rgba())
+    with atomic_write(path) as fh:
+        imsave(fh, pixels, format="png", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+
+
+def _keep_layout(fig, laid_out):
+    """Lay `fig` out (if a layout engine would and `laid_out` is false: no draw has laid it
+    out yet) and keep that layout: no engine after."""
+    import matplotlib  # matplotlib only when drawing
+
+    if not laid_out and fig.get_layout_engine() is not None:
+        fig.draw_without_rendering()
+    with matplotlib.rc_context({"figure.autolayout": False,
+                                "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)  # None, not 'none': savefig then skips its dry draw
+
+
+def render_pages(pages, pdf, folder, *, dpi, to_page_size):
+    """Draw `pages` into the open ``PdfPages`` `pdf` and their PNG files into `folder`.
+
+    Every figure is closed as soon as its page is written.
+
+    Parameters
+    ----------
+    pages : list of tuple
+        ``(name, figure or factory, png)`` in order.
+    pdf : matplotlib.backends.backend_pdf.PdfPages
+        The PDF to append to.
+    folder : str
+        Folder of the PNG files (``name.png``).
+    dpi : float
+        Resolution of the PNG files.
+    to_page_size : callable
+        ``fig -> None`` giving a figure the page's size.
+
+    Returns
+    -------
+    list of str
+        The PNG files written.
+    """
+    import matplotlib.pyplot as plt  # matplotlib only when drawing
+
+    pngs = []
+    for name, page, png in pages:
+        fig = page() if callable(page) else page
+        try:
+            to_page_size(fig)
+            if png:
+                path = os.path.join(folder, f"{name}.png")
+                write_png(fig, path, dpi=dpi)
+                pngs.append(path)
+            _keep_layout(fig, laid_out=png)
+            pdf.savefig(fig)
+        finally:
+            plt.close(fig)
+    return pngs
+
+
+def split_pages(pages, n_parts):
+    """Deal `pages` to at most `n_parts` parts of about equal drawing cost.
+
+    Each page in turn goes to the part with the least cost so far (the first of equals),
+    so neighbouring pages, which tend to be of one kind (the validation figures, the
+    closed loops), alternate between the parts. A page with a PNG file counts
+    :data:`_PNG_COST` times one without. No part is empty.
+
+    Parameters
+    ----------
+    pages : list of tuple
+        ``(name, figure or factory, png)``.
+    n_parts : int
+        Largest number of parts.
+
+    Returns
+    -------
+    list of list of int
+        Each part's page indices, increasing; together every index once.
+    """
+    parts = [[] for _ in range(min(n_parts, len(pages)))]
+    costs = [0.0] * len(parts)
+    for i, (_, _, png) in enumerate(pages):
+        j = costs.index(min(costs))
+        parts[j].append(i)
+        costs[j] += _PNG_COST if png else 1.0
+    return parts
+
+
+def _rc_changes():
+    """The parent's rcParams that differ from matplotlib's defaults (not the backend)."""
+    import matplotlib  # matplotlib only when drawing
+
+    defaults = matplotlib.rcParamsDefault
+    with warnings.catch_warnings():  # reading deprecated keys warns
+        warnings.simplefilter("ignore")
+        return {key: value for key, value in matplotlib.rcParams.items()
+                if not key.startswith("backend") and key in defaults
+                and _differs(value, defaults[key])}
+
+
+def _differs(a, b):
+    try:
+        return bool(a != b)
+    except ValueError:  # arrays
+        return not np.array_equal(a, b)
+
+
+def _render_part(pages, pdf_path, folder, dpi, metadata, to_page_size, rc):
+    """One worker's part: its pages into the PDF `pdf_path`, their PNGs into `folder`;
+    returns the PNG files, the wall and the CPU seconds."""
+    import matplotlib  # matplotlib only when drawing
+    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    wall, cpu = time.perf_counter(), time.process_time()
+    plt.switch_backend("agg")  # a worker draws off screen, whatever its environment says
+    with matplotlib.rc_context(rc), PdfPages(pdf_path, metadata=metadata) as pdf:
+        pngs = render_pages(pages, pdf, folder, dpi=dpi, to_page_size=to_page_size)
+    return pngs, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def render_parallel(pages, parts, pdf_path, folder, *, dpi, metadata, to_page_size):
+    """Draw each part on a worker process and merge their pages in order into `pdf_path`.
+
+    Parameters
+    ----------
+    pages : list of tuple
+        ``(name, figure or factory, png)`` in order.
+    parts : list of list of int
+        Each worker's page indices (:func:`split_pages`).
+    pdf_path : str
+        The merged PDF, written atomically (nothing half-written on an error).
+    folder : str
+        Folder of the PNG files and of the parts' temporary PDFs (removed after).
+    dpi : float
+        Resolution of the PNG files.
+    metadata : dict
+        The PDF's metadata (``Title``, ``Creator``, ...), also in every part.
+    to_page_size : callable
+        ``fig -> None`` giving a figure the page's size.
+
+    Returns
+    -------
+    tuple
+        ``(pngs, n_pages)``: the PNG files written, in page order, and the merged PDF's
+        page count.
+    """
+    from joblib import Parallel, delayed  # heavy (loky): only when drawing on workers
+
+    paths = [os.path.join(folder, f".part-{i}-{uuid.uuid4().hex}.pdf")
+             for i in range(len(parts))]
+    rc = _rc_changes()
+    try:
+        out = Parallel(n_jobs=len(parts), backend="loky", batch_size=1)(
+            delayed(_render_part)([pages[i] for i in part], path, folder, dpi, metadata,
+                                  to_page_size, rc)
+            for part, path in zip(parts, paths, strict=True))
+        for i, (part, (_, wall, cpu)) in enumerate(zip(parts, out, strict=True)):
+            _log.debug("task %s: %.2f s, %.2f s CPU",
+                       f"report part {i + 1} ({len(part)} pages)", wall, cpu)
+        readers = [PdfReader(path) for path in paths]
+        where = {i: (j, k) for j, part in enumerate(parts) for k, i in enumerate(part)}
+        writer = PdfWriter()
+        for i in range(len(pages)):  # the pages in the report's order
+            j, k = where[i]
+            writer.add_page(readers[j].pages[k])
+        # every part has the report's metadata (with matplotlib's Producer, CreationDate)
+        writer.add_metadata(dict(readers[0].metadata or {}))
+        with atomic_write(pdf_path) as fh:
+            writer.write(fh)
+        n_pages = len(writer.pages)
+    finally:
+        for path in paths:
+            if os.path.exists(path):
+                os.unlink(path)
+    png_of = {os.path.basename(png): png for pngs, _, _ in out for png in pngs}
+    return [png_of[f"{name}.png"] for name, _, png in pages if png], n_pages
