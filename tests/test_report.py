@@ -130,6 +130,17 @@ def test_a_column_break_never_splits_a_paragraph_or_orphans_a_heading(n_paragrap
         " ".join(t if isinstance(t, str) else t[0] for t in lines).split())
 
 
+@pytest.mark.parametrize("n_lines", [3, 15, 30])
+def test_a_percent_sign_stays_on_the_line_of_its_number(n_lines):
+    lines = [f"- case {i}: " + " ".join(f"{k} % and {k + 1} %" for k in range(i % 7, 30))
+             for i in range(n_lines)]
+    _, columns = reports.layout_text(lines, fontsize=9)
+    drawn = [text for column in columns for text, _ in column]
+    assert not any(text.lstrip().startswith("%") for text in drawn)
+    assert "\u00a0" not in "".join(drawn)
+    assert " ".join(" ".join(drawn).split()) == " ".join(" ".join(lines).split())
+
+
 def test_a_paragraph_longer_than_a_column_goes_on_in_the_next():
     lines = ["- " + " ".join(f"word{k}" for k in range(3000))]
     _, columns = reports.layout_text(lines, fontsize=9)

@@ -29,6 +29,8 @@ _CHAR_EM = 0.61
 #: Height of one text line, in units of the font size (matplotlib's linespacing 1.2 and
 #: a margin).
 _LINE_EM = 1.25
+#: No-break space: glues a number to its unit while a line is wrapped.
+_NBSP = "\u00a0"
 #: Largest number of text columns on a page.
 _MAX_COLUMNS = 3
 
@@ -106,13 +108,15 @@ def _fixed(value, decimals):
 
 def _wrap(line, width):
     """Wrap one text line to `width` characters, continuation lines indented 4 more (2
-    under a ``- `` bullet)."""
+    under a ``- `` bullet); a number and its ``%`` stay on one line."""
     if len(line) <= width:
         return [line]
     stripped = line.lstrip()
     indent = " " * (len(line) - len(stripped) + (2 if stripped.startswith("- ") else 4))
-    return textwrap.wrap(line, width, subsequent_indent=indent, break_on_hyphens=False,
-                         drop_whitespace=True) or [line]
+    glued = line.replace(" %", _NBSP + "%")  # textwrap does not break at a no-break space
+    parts = textwrap.wrap(glued, width, subsequent_indent=indent, break_on_hyphens=False,
+                          drop_whitespace=True) or [glued]
+    return [part.replace(_NBSP, " ") for part in parts]
 
 
 def layout_text(lines, *, fontsize, width=0.9, height=0.84, max_columns=_MAX_COLUMNS,
