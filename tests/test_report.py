@@ -4,6 +4,7 @@ the settling and reachable-offset columns, the sweep page and the units on the a
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import subprocess
 from types import SimpleNamespace
@@ -314,3 +315,14 @@ def test_a_sweep_far_ahead_of_the_paper_says_the_sizes_stay_configured():
             for r in sweep.rows]
     title = _sweep_title(type(sweep)(rows=tuple(rows)))
     assert "100 % higher: more than 5 %, yet the models keep their configured sizes" in title
+
+
+@pytest.mark.parametrize("name, stem", [
+    ("steps", "steps"), ("mismatch k1 x1.1", "mismatch-k1-x1.1"),
+    ("mismatch k1 x1.1 Cb1 x0.95", "mismatch-k1-x1.1-Cb1-x0.95"), ("ramp/down", "ramp-down"),
+    ("  odd  name!? ", "odd-name"), ("ünïcode", "n-code"), ("***", "unnamed")])
+def test_a_scenario_name_becomes_a_figure_name_without_spaces_or_slashes(name, stem):
+    from cstrctl.reports import _file_stem
+
+    assert _file_stem(name) == stem
+    assert re.fullmatch(r"[A-Za-z0-9._-]+", _file_stem(name))

@@ -20,6 +20,7 @@ saved as a PNG file.
 from __future__ import annotations
 
 import functools
+import re
 import textwrap
 
 from cstrctl.reports._findings import CONTROLLER_NAMES, findings, findings_lines
@@ -186,6 +187,22 @@ def closed_loop_figure(scenario, runs, names, title, labels, measured=False):
     return fig
 
 
+def _file_stem(name):
+    """`name` as a file-name part: every run of characters other than letters, digits,
+    ``.``, ``_`` and ``-`` becomes one ``-`` ("mismatch k1 x1.1" -> "mismatch-k1-x1.1",
+    a custom scenario "ramp/down" -> "ramp-down"), so no figure name needs quoting.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    str
+    """
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip("-") or "unnamed"
+
+
 def _closed_loop_pages(report, scenario, runs, labels, model_line=""):
     """Figures 7-8 (NNMPC with and without controller) and all controllers overlaid."""
     for key, names, title, measured in (
@@ -197,7 +214,7 @@ def _closed_loop_pages(report, scenario, runs, labels, model_line=""):
         if present:
             if model_line and "nnmpc" in present:
                 title = f"{title}\n{model_line}"
-            report.add(f"closed-loop-{scenario}-{key}", functools.partial(
+            report.add(f"closed-loop-{_file_stem(scenario)}-{key}", functools.partial(
                 closed_loop_figure, scenario, runs, present, title, labels, measured))
 
 
