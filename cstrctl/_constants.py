@@ -21,6 +21,7 @@ __all__ = [
     "MISMATCH_PARAMETERS",
     "MODEL_PRESETS",
     "PREDICTION_KINDS",
+    "QP_INTERFACES",
     "SCENARIOS",
     "SWEEP_CRITERIA",
     "SWEEP_ENGINES",
@@ -41,6 +42,10 @@ DEFAULT_METHOD = "gauss-newton"
 
 #: Output-bias corrections of the NNMPC (its default, ``'kalman'``, is set in NNMPCConfig).
 BIAS_CORRECTIONS = ("none", "one-step", "parallel", "kalman")
+
+#: How the linear MPC hands its QP to OSQP: directly (``'osqp'``, the default) or through
+#: its cvxpy formulation (``'cvxpy'``, the readable reference path).
+QP_INTERFACES = ("osqp", "cvxpy")
 
 #: Identified NARX models of a run (:mod:`cstrctl.narx.presets`).
 MODEL_PRESETS = ("paper", "best", "control")

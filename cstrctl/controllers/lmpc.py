@@ -1,8 +1,9 @@
 """Linear MPC baseline: the plant linearised at one operating point, solved by OSQP.
 
-The cost, horizons and bounds are those of the NNMPC (see :class:`MPCConfig`). The problem
-is posed once in cvxpy with Parameters (disciplined parametrized programming), and each
-sample only the parameter values change before OSQP re-solves with a warm start. A
+The cost, horizons and bounds are those of the NNMPC (see :class:`MPCConfig`). The QP is
+set up in OSQP once, and each sample only its linear term and bounds change before OSQP
+re-solves with a warm start (:mod:`cstrctl.controllers._lmpc_qp`; its cvxpy formulation is
+kept as the reference path, ``qp_interface='cvxpy'``). A
 steady-state Kalman filter (:class:`~cstrctl.controllers.estimators.DisturbanceKalmanFilter`)
 estimates the state and a constant output disturbance from the Cb measurement alone, which
 makes the controller offset-free.
@@ -10,13 +11,14 @@ makes the controller offset-free.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
+from cstrctl._constants import QP_INTERFACES
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._cost import HorizonCost
+from cstrctl.controllers._lmpc_qp import CvxpyProblem, OSQPProblem
 from cstrctl.controllers._reachable import (
     PLANT_OFFSET_TIME,
     ParallelPlantOffset,
@@ -71,6 +73,12 @@ class LinearMPCConfig(MPCConfig):
         OSQP tolerances.
     max_iter : int, default=10000
         OSQP iteration limit, at most :data:`~cstrctl.controllers.config.MAX_ITER`.
+    qp_interface : {'osqp', 'cvxpy'}, default='osqp'
+        How the QP reaches OSQP (:data:`~cstrctl._constants.QP_INTERFACES`): set up in
+        OSQP directly once, each step updating only its linear term and bounds (about
+        0.1 ms a solve), or through its cvxpy formulation, the readable reference, which
+        re-applies the parameters through cvxpy's canonicalisation each step (about
+        1.5 ms). Both solve the same QP to the same tolerances (no polishing).
     """
 
     peak_margin: float | None = 0.05
@@ -81,6 +89,7 @@ class LinearMPCConfig(MPCConfig):
     eps_abs: float = 1e-6
     eps_rel: float = 1e-6
     max_iter: int = 10000
+    qp_interface: str = "osqp"
 
     def __post_init__(self):
         super().__post_init__()
@@ -91,6 +100,9 @@ class LinearMPCConfig(MPCConfig):
                      "eps_rel"):
             check_finite_positive(name, getattr(self, name))
         check_int("max_iter", self.max_iter, minimum=1, maximum=MAX_ITER)
+        if self.qp_interface not in QP_INTERFACES:
+            raise ValueError(f"`qp_interface` must be one of {QP_INTERFACES}; got "
+                             f"{self.qp_interface!r}.")
 
 
 class LinearMPC(RecedingHorizonMixin, Controller):
@@ -113,8 +125,8 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         Discrete model of the deviations: ``dx+ = A dx + B du``, ``dy = C dx``.
     gain : ndarray, shape (3,)
         Kalman filter gain on the innovation, for ``[dh, dCb, d]``.
-    problem : cvxpy.Problem
-        The parametrized problem (built once).
+    problem : cvxpy.Problem or None
+        The parametrized problem (built once) with ``qp_interface='cvxpy'``, else None.
 
     Notes
     -----
@@ -138,8 +150,6 @@ class LinearMPC(RecedingHorizonMixin, Controller):
     name = "linear MPC"
 
     def __init__(self, plant=None, config=None):
-        import cvxpy as cp  # cvxpy only when a linear MPC is built (slow to import)
-
         plant = CSTR() if plant is None else plant
         if not isinstance(plant, CSTR):
             raise TypeError(f"`plant` must be a CSTR; got {type(plant).__name__}.")
@@ -184,27 +194,9 @@ class LinearMPC(RecedingHorizonMixin, Controller):
             A, self.B, self.C, u_op=self.u_op, y_op=self.y_op, state_noise=c.state_noise,
             disturbance_noise=c.disturbance_noise, measurement_noise=c.measurement_noise)
 
-        # the parametrized QP, built once
-        v = cp.Variable(c.Nu, name="u")
-        # one parameter vector (fewer parameter tensors for cvxpy to apply each step):
-        # [r - free response over the tracked samples; u(k-1)]
-        n = cost.n_track
-        self._param = cp.Parameter(n + 1, name="target_and_u_prev")
-        moves = cost.D @ v - cost.e1 * self._param[n]
-        objective = cp.sum_squares(self._param[:n] - G @ v) \
-            + c.rho * cp.sum_squares(moves)
-        constraints = [v >= c.u_min, v <= c.u_max]
-        if c.du_max is not None:
-            constraints.append(cp.abs(moves) <= c.du_max)
-        self.problem = cp.Problem(cp.Minimize(objective), constraints)
-        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - guards the formulation
-            raise RuntimeError("the linear MPC problem is not DPP; it would be "
-                               "re-canonicalised every step.")
-        self._v = v
-        self._solver_error = cp.error.SolverError
-        self._solver_options = {"solver": cp.OSQP, "warm_start": True,
-                                "eps_abs": c.eps_abs, "eps_rel": c.eps_rel,
-                                "max_iter": c.max_iter}
+        # the QP, set up once: each step only its target and last input change
+        qp_class = OSQPProblem if c.qp_interface == "osqp" else CvxpyProblem
+        self._qp = qp_class(G, cost.D, cost.e1, c)
         self._plan = None
         # the nominal plant's steady-state map, for the peak guard
         self._guard = None if c.peak_margin is None else PeakGuard.from_plant(
@@ -213,11 +205,17 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         self._evidence = PeakEvidence(c.dt, c.u_max)
         # the nominal plant simulated on the applied inputs, for the guard's offset
         self._offset = ParallelPlantOffset(plant, c.dt)
-        # the first solve compiles the parameter map (tens of ms): do it now, not in a step
-        self._solve(self._filter.dx, 0.0, self.y_op, self.u_op, warm=None)
+        if c.qp_interface == "cvxpy":
+            # the first solve compiles the parameter map (tens of ms): now, not in a step
+            self._solve(self._filter.dx, 0.0, self.y_op, self.u_op, warm=None)
 
     def __repr__(self):
         return f"LinearMPC(config={self.config!r})"
+
+    @property
+    def problem(self):
+        """The cvxpy problem of the reference path (``qp_interface='cvxpy'``), else None."""
+        return getattr(self._qp, "problem", None)
 
     @property
     def gain(self):
@@ -266,31 +264,17 @@ class LinearMPC(RecedingHorizonMixin, Controller):
     def _solve(self, dx, d, r, u_prev, warm):
         cost = self._cost
         free_full = self.y_op + d + self._Phi @ dx + self._free_const
-        values = np.empty(cost.n_track + 1)
-        values[:-1] = cost.reference(r) - free_full[cost.sel]
-        values[-1] = u_prev
-        self._param.value = values
-        if warm is not None:
-            self._v.value = warm
-        try:
-            with warnings.catch_warnings():
-                # an inaccurate solve is reported as a failed step, not as a warning
-                warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(**self._solver_options)
-            status = self.problem.status
-            v = self._v.value
-        except self._solver_error as exc:
-            status, v = f"solver error ({exc})", None
-        if status != "optimal" or v is None:
+        result = self._qp.solve(cost.reference(r) - free_full[cost.sel], u_prev, warm)
+        if not result.solved:
             return MPCSolution(u=np.full(self.config.Nu, np.nan), y=np.full(self.config.N2,
                                np.nan), cost=float("nan"), success=False, status=1,
-                               message=f"OSQP status: {status}")
+                               message=f"OSQP status: {result.status}",
+                               iterations=result.iterations)
         # OSQP meets the bounds to its tolerance only
-        v = np.clip(np.asarray(v, dtype=float), self.config.u_min, self.config.u_max)
+        v = np.clip(result.v, self.config.u_min, self.config.u_max)
         y = free_full + self._Gam @ (cost.M @ v)
-        stats = self.problem.solver_stats
-        return MPCSolution(u=v, y=y, cost=float(self.problem.value), success=True, status=0,
-                           message=status, iterations=int(stats.num_iters or 0))
+        return MPCSolution(u=v, y=y, cost=result.cost, success=True, status=0,
+                           message=result.status, iterations=result.iterations)
 
     def _compute(self, y_measured, r, x):
         kf = self._filter
