@@ -76,9 +76,10 @@ class LinearMPCConfig(MPCConfig):
     qp_interface : {'osqp', 'cvxpy'}, default='osqp'
         How the QP reaches OSQP (:data:`~cstrctl._constants.QP_INTERFACES`): set up in
         OSQP directly once, each step updating only its linear term and bounds (about
-        0.1 ms a solve), or through its cvxpy formulation, the readable reference, which
-        re-applies the parameters through cvxpy's canonicalisation each step (about
-        1.5 ms). Both solve the same QP to the same tolerances (no polishing).
+        0.03 ms a solve on ``steps``, ``benchmarks/bench_lmpc.py``), or through its cvxpy
+        formulation, the readable reference, which re-applies the parameters through
+        cvxpy's canonicalisation each step (about 1.3 ms). Both solve the same QP to the
+        same tolerances, unpolished; their plans agree to those tolerances.
     """
 
     peak_margin: float | None = 0.05
