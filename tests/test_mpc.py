@@ -17,6 +17,7 @@ from cstrctl.controllers import (
     NNMPCConfig,
 )
 from cstrctl.controllers._cost import HorizonCost
+from cstrctl.controllers._lmpc_qp import QPResult
 from cstrctl.controllers._qp import box_qp
 from cstrctl.controllers.nmpc import rk4_horizon
 
@@ -393,12 +394,12 @@ def test_slsqp_plan_respects_every_move_limit():
 
 def _break_solver(ctrl, monkeypatch, how):
     if isinstance(ctrl, LinearMPC):
-        import cvxpy as cp
-
         def solve(*args, **kwargs):
-            raise cp.error.SolverError("injected")
+            if how == "raise":
+                raise RuntimeError("injected")
+            return QPResult(False, "injected failure", None, float("nan"), 1)
 
-        monkeypatch.setattr(ctrl.problem, "solve", solve)
+        monkeypatch.setattr(ctrl._qp, "solve", solve)
         return
     name = "_solve_" + ctrl.method.replace("-", "_").lower()
 

@@ -496,7 +496,7 @@ _CHANGES = {
              "peak_margin": 0.08},
     "lmpc": {**_MPC_CHANGES, "operating_input": 1.2, "state_noise": 2e-4,
              "disturbance_noise": 2e-2, "measurement_noise": 2e-3, "eps_abs": 1e-5,
-             "eps_rel": 1e-5, "max_iter": 5000, "peak_margin": 0.08},
+             "eps_rel": 1e-5, "max_iter": 5000, "peak_margin": 0.08, "qp_interface": "cvxpy"},
     "pi": {"w1": 1.2, "tau_c": 3.0, "anti_windup": "back-calculation", "tracking_time": 5.0,
            "strict": True},
     "scenarios": {"names": ["near-peak", "steps"], "duration": 30.0, "seed": 4,
