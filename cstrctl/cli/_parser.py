@@ -101,7 +101,7 @@ def _add_run(subparsers):
                         "[sweep], [mpc], [nnmpc], [nmpc], [lmpc], [pi], [scenarios])")
     p.add_argument("--out", help="output folder (reports/)")
     p.add_argument("--quick", action="store_true",
-                   help="smaller data and shorter scenarios (about a minute)")
+                   help="smaller data and shorter scenarios (about 20 s on two cores)")
 
 
 def _add_notebooks(subparsers):
@@ -118,7 +118,7 @@ def _add_model_option(p):
     p.add_argument("--model", metavar="MODEL.npz",
                    help="NARX model of the NNMPC (NARXModel.save, e.g. DIR/models/"
                         "control.npz of a run); without it the run's control model is "
-                        "fitted as `cstrctl run` does (about a minute)")
+                        "fitted as `cstrctl run` does (about 20 s on two cores)")
     p.add_argument("--config", metavar="FILE.toml",
                    help="the run's configuration file (as `cstrctl run --config`): plant, "
                         "records, models, controllers and scenario settings")

@@ -205,9 +205,12 @@ def identification_tables(report, result):
         table_figure, "Correlation tests: lags outside the 95 % band / lags counted (allowed)",
         header, rows,
         notes="Band +-1.96/sqrt(N), correlations with the mean removed. A test fails when "
-              "more lags fall outside than a white residual would give with probability 5 % "
-              "(the count's null distribution accounts for correlated lags); N = residual "
-              "samples of the record (a test's own N is given where it differs)."), png=False)
+              "one of three parts rejects, each at alpha/3 under a white residual's null: "
+              "the count of lags outside (shown, with its allowed maximum), the largest "
+              "correlation at the lags |tau| <= 3, or the largest at any lag; so a count "
+              "within its bound can still FAIL (docs/design.md section 5). 'insufficient "
+              "data': too few samples for the test to have power. N = residual samples of "
+              "the record (a test's own N is given where it differs)."), png=False)
     report.add("which-model-controls", functools.partial(
         text_figure, "Which model controls, and what the verdicts mean for control",
         _verdict_lines(result), fontsize=10), png=False)
