@@ -44,18 +44,10 @@ class NMPCConfig(MPCConfig):
     strict : bool, default=False
         Raise on a failed step instead of applying the fallback input.
     peak_margin : float or None, default=0.05
-        The setpoint kept this far below the reachable maximum the controller estimates
-        (its nominal model's peak plus the offset of the plant from that model simulated
-        beside it), as in :class:`~cstrctl.controllers.NNMPCConfig`, and the input at or
-        below the model's peak input while it is limited. Gated by the loop's own data
-        (:class:`~cstrctl.controllers._reachable.PeakEvidence`): it engages only once the
-        output has stalled below the setpoint while the input pushed up, until the
-        setpoint changes. So a mismatch that raises the peak above the estimate (additive,
-        it under-estimates such a peak: ungated, Cb1 x1.1 held a reachable setpoint 0.1
-        below the true peak 0.08 short of it) leaves the offset-free tracking of a
-        reachable setpoint untouched, while an unreachable one no longer drives the loop
-        onto the falling branch (the trap of ``bench_robustness.py``).
-        None turns the guard off.
+        The setpoint kept this far below the reachable maximum the controller estimates,
+        gated by the loop's own evidence of being at or past the peak: the guard of
+        :class:`~cstrctl.controllers.LinearMPCConfig` (``peak_margin``), on the nominal
+        plant's map. None turns the guard off.
     method : str, default='gauss-newton'
         One of ``'L-BFGS-B'``, ``'SLSQP'``, ``'trf'``, ``'gauss-newton'``, ``'matlab'``
         (see :class:`~cstrctl.controllers.NNMPC`).
