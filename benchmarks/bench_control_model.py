@@ -7,15 +7,21 @@ records with ``data.seed = s`` and ``control_data.seed = 10 + 2 s``
 long-hold record as two segments), the model fitted on them, scored on the run's test
 record (seed 1: free-run NRMSE, 7-step NRMSE and its ratio to persistence's) and put in
 the run's NNMPC on ``steps`` and ``matlab-demo`` (IAE, gap to the ideal NMPC of the same
-setting). Recipes: ``control`` = the workflow's ``[models.control]``
-(:data:`cstrctl.narx.CONTROL_PARAMS`), ``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`,
-``focus`` = :data:`cstrctl.narx.FOCUS_PARAMS`.
+setting), once per output estimate of ``--bias-corrections``
+(:attr:`cstrctl.controllers.NNMPCConfig.bias_correction`; the run's, ``kalman``, unless
+told), each model fitted once for all of them (issue 10 item 2, issue 14 item 5: how much
+of the gap is the estimate's). ``--scenarios`` adds ``near-peak`` or ``disturbance`` (its
+measurement noise, std 0.02 mol/l, is the preset's) and ``--tv`` prints TV(u) too.
+Recipes: ``control`` = the workflow's ``[models.control]`` (:data:`cstrctl.narx.CONTROL_PARAMS`),
+``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`, ``focus`` = :data:`cstrctl.narx.FOCUS_PARAMS`.
 
 Run from the repository root (one row is one fit, 20-200 s on a loaded 2-core machine)::
 
     nice python benchmarks/bench_control_model.py                        # everything
     nice python benchmarks/bench_control_model.py --recipes filters --settings default \\
         --seeds 0 1 --hold-max 500
+    nice python benchmarks/bench_control_model.py --recipes control --settings quick \\
+        --bias-corrections kalman none parallel --scenarios steps disturbance --tv
     nice python benchmarks/bench_control_model.py --recipes focus --params '{"n_init": 3}'
 """
 
@@ -29,6 +35,8 @@ import warnings
 import numpy as np
 
 from cstrctl import CSTR
+from cstrctl._constants import BIAS_CORRECTIONS
+from cstrctl._constants import SCENARIOS as ALL_SCENARIOS
 from cstrctl.narx import FILTER_PARAMS, FOCUS_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
 from cstrctl.workflow import RunConfig
@@ -46,8 +54,11 @@ def recipe_params(config, recipe):
             "random_state": config.models.control.params.get("random_state", 0)}
 
 
-def run_row(config, recipe, plant, ideal, overrides=None):
-    """Fit, score and close the loop for one configuration; returns the row's figures."""
+def run_row(config, recipe, plant, ideal, overrides=None, estimates=("kalman",),
+            names=SCENARIOS):
+    """Fit and score one configuration's model once, then close the loop with each output
+    estimate in `estimates` on each scenario of `names`; returns the row's figures
+    (``row[estimate][scenario] = (IAE, gap %, failed steps, TV(u))``)."""
     data = make_record(config, "data")
     train, _ = control_records(config, data)
     test = make_record(config, "test_data")
@@ -59,11 +70,16 @@ def run_row(config, recipe, plant, ideal, overrides=None):
     row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu}
     s = model.score_record(np.ravel(test.u), np.ravel(test.y), k=7)
     row.update(free=s["free_run"], k7=s["k_step"], ratio=s["k_step"] / s["persistence_k_step"])
-    scenarios = make_scenarios(config.replace(scenarios={"names": SCENARIOS}), plant)
-    factory = make_controllers(config, plant, {config.models.nnmpc: model})["nnmpc"]
-    for name in SCENARIOS:
-        m = run_closed_loop(plant, factory(), scenarios[name]).metrics()
-        row[name] = (m.iae, 100.0 * (m.iae / ideal[name] - 1.0), int(m.n_failed))
+    scenarios = make_scenarios(config.replace(scenarios={"names": list(names)}), plant)
+    for estimate in estimates:
+        # the estimate goes through the run's [nnmpc] section, as a TOML file would set it
+        run = config.replace(nnmpc={"bias_correction": estimate})
+        factory = make_controllers(run, plant, {run.models.nnmpc: model})["nnmpc"]
+        row[estimate] = {}
+        for name in names:
+            m = run_closed_loop(plant, factory(), scenarios[name]).metrics()
+            row[estimate][name] = (m.iae, 100.0 * (m.iae / ideal[name] - 1.0),
+                                   int(m.n_failed), m.tv_u)
     return row
 
 
@@ -78,15 +94,23 @@ def main(argv=None):
                         help="longest hold of the long-hold records (s; the run's: 100)")
     parser.add_argument("--params", type=json.loads, default=None,
                         help="NARXModel parameters over the recipe's, as a JSON object")
+    parser.add_argument("--bias-corrections", nargs="+", default=["kalman"],
+                        choices=list(BIAS_CORRECTIONS),
+                        help="the NNMPC's output estimates, one row each (default: kalman)")
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS),
+                        choices=list(ALL_SCENARIOS))
+    parser.add_argument("--tv", action="store_true", help="print TV(u) in each scenario")
     args = parser.parse_args(argv)
+    names = tuple(args.scenarios)
     plant = CSTR()
-    print("recipe   setting  seed  fit s (cpu)  free-run  7-step (/pers)   "
-          + "   ".join(f"{n} IAE (gap %)" for n in SCENARIOS), flush=True)
+    tv_head = ", TV" if args.tv else ""
+    print("recipe   setting  seed  estimate  fit s (cpu)  free-run  7-step (/pers)   "
+          + "   ".join(f"{n} IAE (gap %{tv_head})" for n in names), flush=True)
     for setting in args.settings:
         base = RunConfig() if setting == "default" else RunConfig().quick()
-        scenarios = make_scenarios(base.replace(scenarios={"names": SCENARIOS}), plant)
+        scenarios = make_scenarios(base.replace(scenarios={"names": list(names)}), plant)
         ideal = {name: run_closed_loop(plant, make_controllers(base, plant, {})["nmpc"](),
-                                       scenarios[name]).metrics().iae for name in SCENARIOS}
+                                       scenarios[name]).metrics().iae for name in names}
         print(f"ideal NMPC, {setting}: " + ", ".join(f"{n} {v:.3f}" for n, v in ideal.items()),
               flush=True)
         for recipe in args.recipes:
@@ -95,12 +119,17 @@ def main(argv=None):
                 if args.hold_max is not None:
                     long_hold["hold_max"] = args.hold_max
                 config = base.replace(data={"seed": seed}, control_data=long_hold)
-                r = run_row(config, recipe, plant, ideal, args.params)
-                cl = "   ".join(
-                    f"{r[n][0]:8.3f} ({r[n][1]:+6.2f}"
-                    + (f", fail {r[n][2]})" if r[n][2] else ")") for n in SCENARIOS)
-                print(f"{recipe:8} {setting:8} {seed:4d}  {r['fit_s']:5.1f} ({r['fit_cpu']:4.0f})"
-                      f"  {r['free']:8.4f}  {r['k7']:.4f} ({r['ratio']:.3f})   {cl}", flush=True)
+                r = run_row(config, recipe, plant, ideal, args.params, args.bias_corrections,
+                            names)
+                for estimate in args.bias_corrections:
+                    e = r[estimate]
+                    cl = "   ".join(
+                        f"{e[n][0]:8.3f} ({e[n][1]:+6.2f}"
+                        + (f", TV {e[n][3]:.1f}" if args.tv else "")
+                        + (f", fail {e[n][2]})" if e[n][2] else ")") for n in names)
+                    print(f"{recipe:8} {setting:8} {seed:4d}  {estimate:8}  {r['fit_s']:5.1f}"
+                          f" ({r['fit_cpu']:4.0f})  {r['free']:8.4f}  {r['k7']:.4f}"
+                          f" ({r['ratio']:.3f})   {cl}", flush=True)
 
 
 if __name__ == "__main__":
