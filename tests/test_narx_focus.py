@@ -141,3 +141,4 @@ def test_focus_preset_is_a_valid_one_step_recipe():
     model._check_params()
     assert model.n_initial_samples == FOCUS_PARAMS["filter_length"]
     assert model.n_network_inputs == 1 + 2 + len(FOCUS_PARAMS["input_filters"])
+

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cstrctl._constants import METHODS
+from cstrctl._threads import single_threaded_blas
 from cstrctl.controllers._cost import HorizonCost
 from cstrctl.controllers._optimisers import gauss_newton, l_bfgs_b, matlab, slsqp, trf
-from cstrctl.controllers._threads import single_threaded_blas
 from cstrctl.controllers.base import Controller, StepInfo
 
 __all__ = ["MPCSolution", "PredictiveController", "RecedingHorizonMixin"]

@@ -21,6 +21,7 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from cstrctl._constants import LOSSES, VALIDATION_METRICS
+from cstrctl._threads import single_threaded_blas
 from cstrctl._validate import as_float_array, check_int
 from cstrctl.data import _check_record
 from cstrctl.narx import _horizon, _interop, _io
@@ -379,7 +380,18 @@ class NARXModel(BaseEstimator):
         ValueError
             Bad parameters (including the bounds above), NaN/inf, mismatched lengths, or
             too few samples for the lags and the network (all checked before training).
+
+        Notes
+        -----
+        BLAS runs one thread during the fit (:func:`cstrctl._threads.single_threaded_blas`):
+        the same data and ``random_state`` give the same weights on any machine and core
+        count (a threaded BLAS sum rounds with the thread count, and multi-step training
+        amplifies the round-off), and these small matrices are faster on one thread.
         """
+        with single_threaded_blas():
+            return self._fit(data, y, dt)
+
+    def _fit(self, data, y, dt):
         na, nb, nk = self._check_params()
         u, y, data_dt, seg_starts = _unpack_data(data, y, dt)
         m = self.sample_time_multiple

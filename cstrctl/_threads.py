@@ -1,4 +1,10 @@
-"""Keep BLAS to one thread while an MPC solves its tiny problems."""
+"""Keep BLAS to one thread where the package works on small matrices.
+
+An MPC's solve (SciPy's L-BFGS-B calls LAPACK on tiny matrices) and a NARX fit (the
+Levenberg-Marquardt normal equations of a few hundred weights) are faster on one thread,
+and a fit gives the same weights on every machine: a threaded BLAS sum rounds differently
+with the thread count, and the control model's training amplifies that round-off.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +22,7 @@ def _threadpools():
 
 
 def single_threaded_blas():
-    """A context limiting BLAS to one thread (threadpoolctl, a declared dependency).
+    """A context limiting BLAS to one thread (threadpoolctl, a scikit-learn dependency).
 
     SciPy's L-BFGS-B calls LAPACK on its tiny matrices; a multi-threaded OpenBLAS on a busy
     machine then spends milliseconds synchronising threads per call (measured: 24 ms
