@@ -18,6 +18,7 @@ from cstrctl.narx._embedding import (
 )
 from cstrctl.narx._kernel import horizon_kernel
 from cstrctl.narx._rollout import rollout
+from cstrctl.testing import assert_gradient_matches_finite_differences
 
 # the small fits stop at their evaluation budget on purpose
 pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
@@ -174,15 +175,9 @@ def test_filtered_predict_horizon_matches_simulation_and_finite_differences(filt
     u_all = np.concatenate([u_past, u_future, [0.0]])
     sim = model.simulate(u_all[k + 1 - m:], y_past[-m:])
     np.testing.assert_allclose(yhat, sim[m:m + N], rtol=1e-12, atol=1e-12)
-    eps = 1e-6
-    fd = np.empty((N, N))
-    for j in range(N):
-        up, um = u_future.copy(), u_future.copy()
-        up[j] += eps
-        um[j] -= eps
-        fd[:, j] = (model.predict_horizon(y_past, u_past, up)[0]
-                    - model.predict_horizon(y_past, u_past, um)[0]) / (2 * eps)
-    np.testing.assert_allclose(D, fd, rtol=1e-6, atol=1e-9)
+    assert_gradient_matches_finite_differences(
+        lambda v: model.predict_horizon(y_past, u_past, v)[0], u_future, D, step=1e-6,
+        rtol=1e-6, atol=1e-9)
     nk = model.input_delay
     assert np.all(D[np.triu_indices(N, k=1 - nk)] == 0.0)
 
