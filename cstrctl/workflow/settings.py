@@ -450,7 +450,6 @@ class ScenarioSettings:
             out[sc.name] = sc
         return out
 
-
     def custom_scenarios(self, plant, dt):
         """The run's own scenarios (`custom`), in order, by name.
 
