@@ -187,21 +187,13 @@ def _fill_columns(wrapped, per_col):
     the top of a column are dropped."""
     columns = [[]]
     for group in _paragraphs(wrapped):
-        if columns[-1] and len(columns[-1]) + len(group) > per_col:
-            if len(group) <= per_col:
-                columns.append([])
-            else:  # too long for any column: fill this one, go on in the next
-                room = per_col - len(columns[-1])
-                columns[-1] += group[:room]
-                group = group[room:]
-                columns.append([])
-        while not columns[-1] and group and not group[0][0]:
-            group = group[1:]
-        while len(group) > per_col:
-            columns[-1] += group[:per_col]
-            group = group[per_col:]
-            columns.append([])
-        columns[-1] += group
+        if columns[-1] and len(columns[-1]) + len(group) > per_col >= len(group):
+            columns.append([])  # the paragraph starts the next column
+        for line in group:
+            if len(columns[-1]) == per_col:
+                columns.append([])  # longer than a column: it goes on in the next
+            if columns[-1] or line[0]:  # no blank line at a column's top
+                columns[-1].append(line)
     return [c for c in columns if c] or [[]]
 
 
