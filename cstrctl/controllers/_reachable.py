@@ -27,7 +27,7 @@ from cstrctl.plant import SteadyStateMap
 
 __all__ = ["EVIDENCE_ERROR", "EVIDENCE_WINDOW", "INPUT_LAG_TIME", "MODEL_OFFSET_TIME",
            "PEAK_INPUT_BAND", "PLANT_OFFSET_TIME", "ParallelPlantOffset", "PeakEvidence",
-           "PeakGuard", "ReachabilityWarning", "model_steady_state_map"]
+           "PeakGuard", "ReachabilityWarning", "model_steady_state_map", "plant_peak_guard"]
 
 #: Inputs of the NARX model's steady-state map: 0 to 4 l/s in steps of 0.1.
 MODEL_MAP_POINTS = 41
@@ -323,6 +323,34 @@ class PeakEvidence:
         self._y[i], self._u[i] = self._yf, u
         self._count += 1
         return self.latched
+
+
+def plant_peak_guard(plant, margin, dt, u_max):
+    """The gated peak guard of a controller designed on the nominal `plant`.
+
+    Parameters
+    ----------
+    plant : CSTR
+        The nominal plant: its steady-state map, and the model simulated beside the loop
+        for the plant's offset.
+    margin : float or None
+        The guard's margin (``peak_margin``); None: no guard.
+    dt : float
+        Sample time (s).
+    u_max : float
+        Upper input bound.
+
+    Returns
+    -------
+    tuple
+        ``(guard, evidence, offset)``: a :class:`PeakGuard` on the nominal map, the
+        :class:`PeakEvidence` that gates it and the :class:`ParallelPlantOffset` that
+        gives its offset; three None without a guard (nothing to simulate per step).
+    """
+    if margin is None:
+        return None, None, None
+    return (PeakGuard.from_plant(plant, margin, dt=dt, offset_time=PLANT_OFFSET_TIME),
+            PeakEvidence(dt, u_max), ParallelPlantOffset(plant, dt))
 
 
 class ParallelPlantOffset:

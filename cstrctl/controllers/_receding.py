@@ -79,6 +79,7 @@ class RecedingHorizonMixin:
     _plan = None
     _guard = None     # a PeakGuard, or None (peak_margin=None)
     _evidence = None  # a PeakEvidence gating the guard, or None (the guard always on)
+    _offset = None  # a ParallelPlantOffset giving the guard's offset, or None
     _u_cap = None     # the guard's input limit for this step
 
     @property
@@ -106,12 +107,19 @@ class RecedingHorizonMixin:
         r, self._u_cap = self._guard.apply(r, offset, engaged)
         return r
 
-    def _reset_guard(self):
+    def _reset_guard(self, u0=None):
         self._u_cap = None
         if self._guard is not None:
             self._guard.reset()
         if self._evidence is not None:
             self._evidence.reset()
+        if self._offset is not None:
+            self._offset.reset(u0)
+
+    def _commit_guard(self, u):
+        """Advance the parallel plant of the guard's offset (if any) by the applied `u`."""
+        if self._offset is not None:
+            self._offset.update(u)
 
     def set_preview(self, r_future):
         """Give the reference over the next step's horizon, ``r(k+1), ..., r(k+N2)``.

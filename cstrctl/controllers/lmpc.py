@@ -19,12 +19,7 @@ from cstrctl._constants import QP_INTERFACES
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._cost import HorizonCost
 from cstrctl.controllers._lmpc_qp import CvxpyProblem, OSQPProblem
-from cstrctl.controllers._reachable import (
-    PLANT_OFFSET_TIME,
-    ParallelPlantOffset,
-    PeakEvidence,
-    PeakGuard,
-)
+from cstrctl.controllers._reachable import plant_peak_guard
 from cstrctl.controllers._receding import MPCSolution, RecedingHorizonMixin
 from cstrctl.controllers.base import Controller
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
@@ -199,13 +194,10 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         qp_class = OSQPProblem if c.qp_interface == "osqp" else CvxpyProblem
         self._qp = qp_class(G, cost.D, cost.e1, c)
         self._plan = None
-        # the nominal plant's steady-state map, for the peak guard
-        self._guard = None if c.peak_margin is None else PeakGuard.from_plant(
-            plant, c.peak_margin, dt=c.dt, offset_time=PLANT_OFFSET_TIME)
-        # engaged only on the loop's evidence of being at or past the peak
-        self._evidence = PeakEvidence(c.dt, c.u_max)
-        # the nominal plant simulated on the applied inputs, for the guard's offset
-        self._offset = ParallelPlantOffset(plant, c.dt)
+        # the peak guard on the nominal plant's map, gated by the loop's evidence, its
+        # offset from the nominal plant simulated on the applied inputs
+        self._guard, self._evidence, self._offset = plant_peak_guard(
+            plant, c.peak_margin, c.dt, c.u_max)
         if c.qp_interface == "cvxpy":
             # the first solve compiles the parameter map (tens of ms): now, not in a step
             self._solve(self._filter.dx, 0.0, self.y_op, self.u_op, warm=None)
@@ -238,8 +230,7 @@ class LinearMPC(RecedingHorizonMixin, Controller):
         self._filter.reset(y0, u0)
         self._plan = None
         self._preview = None
-        self._reset_guard()
-        self._offset.reset(u0)
+        self._reset_guard(u0)
 
     def plan(self, x, u_prev, r, d=0.0):
         """Solve the QP from the state `x` with output disturbance `d` (filter untouched).
@@ -298,4 +289,4 @@ class LinearMPC(RecedingHorizonMixin, Controller):
 
     def _commit(self, u):
         self._filter.predict(u)
-        self._offset.update(u)
+        self._commit_guard(u)

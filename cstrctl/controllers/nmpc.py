@@ -14,12 +14,7 @@ import numpy as np
 
 from cstrctl._constants import DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
-from cstrctl.controllers._reachable import (
-    PLANT_OFFSET_TIME,
-    ParallelPlantOffset,
-    PeakEvidence,
-    PeakGuard,
-)
+from cstrctl.controllers._reachable import plant_peak_guard
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
 from cstrctl.plant import CSTR, OUTFLOW_COEFF
@@ -214,11 +209,8 @@ class IdealNMPC(PredictiveController):
         self._x = None
         # its model's steady-state map, offset by the measurement's distance from its
         # model simulated in parallel on the applied inputs
-        self._guard = None if config.peak_margin is None else PeakGuard.from_plant(
-            plant, config.peak_margin, dt=config.dt, offset_time=PLANT_OFFSET_TIME)
-        # engaged only on the loop's evidence of being at or past the peak
-        self._evidence = PeakEvidence(config.dt, config.u_max)
-        self._offset = ParallelPlantOffset(plant, config.dt)
+        self._guard, self._evidence, self._offset = plant_peak_guard(
+            plant, config.peak_margin, config.dt, config.u_max)
 
     def __repr__(self):
         return f"IdealNMPC(config={self.config!r})"
@@ -227,8 +219,7 @@ class IdealNMPC(PredictiveController):
         self._x = as_float_array("x0", x0, shape=(2,))
         self._plan = None
         self._preview = None
-        self._reset_guard()
-        self._offset.reset(u0)
+        self._reset_guard(u0)
 
     def _predict(self, u_full):
         return rk4_horizon(self.plant, self._x, u_full, self.config.dt, self.config.substeps)
@@ -268,4 +259,4 @@ class IdealNMPC(PredictiveController):
         return float(solution.u[0]), self._info(solution)
 
     def _commit(self, u):
-        self._offset.update(u)
+        self._commit_guard(u)
