@@ -174,3 +174,19 @@ def test_a_bad_table_in_a_file_names_the_file_and_the_key(tmp_path):
 def test_from_dict_errors(table, error, match):
     with pytest.raises(error, match=match):
         Scenario.from_dict(table)
+
+
+@pytest.mark.parametrize("mismatch", [{"k1": 1.05}, {"Cb1": 1.05, "w2": 1.1}])
+def test_selecting_a_custom_scenario_keeps_its_plant_mismatch(mismatch):
+    from cstrctl.cli._commands._setup import select_scenarios
+
+    config = RunConfig.from_dict({"scenarios": {"custom": [
+        {"name": "ramp", "setpoints": [21.0, 20.0], "hold": 20, "plant_mismatch": mismatch},
+        {"name": "other", "setpoints": [20.5]}]}})
+    chosen = select_scenarios(config, ["steps", "ramp"], "--scenarios")
+    assert chosen.scenarios.names == ("steps",)
+    assert [dict(t)["name"] for t in chosen.scenarios.custom] == ["ramp"]
+    built = chosen.scenarios.custom_scenarios(CSTR(), 0.2)["ramp"]
+    assert dict(built.plant_mismatch) == mismatch
+    with pytest.raises(ValueError, match=r"`--scenarios`: invalid choice 'nope'"):
+        select_scenarios(config, ["nope"], "--scenarios")

@@ -417,6 +417,37 @@ class ScenarioSettings:
             return self.duration / len(MISMATCH_SETPOINTS)
         return self.mismatch_hold
 
+    def selection(self, names):
+        """The changes that keep only the scenarios `names`, for ``RunConfig.replace``.
+
+        Parameters
+        ----------
+        names : sequence of str
+            Scenario names, in order: presets, ``custom`` tables' names and mismatch
+            scenarios' names (``"mismatch k1 x1.1"``).
+
+        Returns
+        -------
+        dict
+            ``{"names": ..., "custom": [...], "mismatch": [...]}``, the tables as
+            :meth:`Scenario.from_dict` takes them.
+
+        Raises
+        ------
+        ValueError
+            If a name is none of this setting's scenarios.
+        """
+        custom = {dict(pairs)["name"]: _thaw(pairs) for pairs in self.custom}
+        mismatch = {f"mismatch {mismatch_label(m)}": dict(m) for m in self.mismatch}
+        known = [*SCENARIOS, *custom, *mismatch]
+        for name in names:
+            if name not in known:
+                raise ValueError(f"invalid choice {name!r} (choose from "
+                                 f"{', '.join(map(repr, known))}).")
+        return {"names": tuple(n for n in names if n in SCENARIOS),
+                "custom": [custom[n] for n in names if n in custom],
+                "mismatch": [mismatch[n] for n in names if n in mismatch]}
+
     def mismatch_scenarios(self, plant, dt):
         """The mismatch scenarios: one per case, in order, named by its label.
 

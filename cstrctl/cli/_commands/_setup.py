@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import sys
 
-from cstrctl._constants import SCENARIOS
 from cstrctl.narx import NARXModel
 from cstrctl.plant import CSTR
-from cstrctl.scenarios import mismatch_label
 from cstrctl.workflow import fit_model, load_config, make_controllers, make_record, model_records
 
 __all__ = ["controllers", "nnmpc_models", "run_setup", "select_scenarios"]
@@ -112,15 +110,8 @@ def select_scenarios(config, names, option):
     ValueError
         Naming `option`, if a name is none of the config's scenarios.
     """
-    s = config.scenarios
-    custom = {dict(table)["name"]: dict(table) for table in s.custom}
-    mismatch = {f"mismatch {mismatch_label(m)}": dict(m) for m in s.mismatch}
-    known = [*SCENARIOS, *custom, *mismatch]
-    for name in names:
-        if name not in known:
-            raise ValueError(f"`{option}`: invalid choice {name!r} (choose from "
-                             f"{', '.join(map(repr, known))}).")
-    return config.replace(scenarios={
-        "names": tuple(n for n in names if n in SCENARIOS),
-        "custom": [custom[n] for n in names if n in custom],
-        "mismatch": [mismatch[n] for n in names if n in mismatch]})
+    try:
+        changes = config.scenarios.selection(names)
+    except ValueError as exc:
+        raise ValueError(f"`{option}`: {exc}") from None
+    return config.replace(scenarios=changes)
