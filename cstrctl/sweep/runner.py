@@ -182,11 +182,8 @@ def _models(design_, todo, folder, engine, progress):
             if error is not None:
                 errors[key] = error
                 continue
-            path = os.path.join(folder, "models", f"{key}.npz")
-            tmp = f"{path}.{os.getpid()}.tmp"
-            with open(tmp, "wb") as fh:
+            with atomic_write(os.path.join(folder, "models", f"{key}.npz")) as fh:
                 fh.write(data)
-            os.replace(tmp, path)
             found[key] = (key, data)
     return found, errors
 
