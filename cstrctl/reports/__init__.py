@@ -314,7 +314,7 @@ def _chosen_sizes(result):
 SWEEP_KEEP = 5.0
 
 
-def _sweep_figure(sweep, result=None):
+def _sweep_figure(sweep, result):
     import matplotlib.pyplot as plt  # matplotlib only when drawing
 
     fig, ax = plt.subplots(figsize=PAGE_SIZE, layout="constrained")
@@ -323,7 +323,7 @@ def _sweep_figure(sweep, result=None):
     size = best["hidden_layer_size"]
     rows = [r for r in sweep.rows if r["n_output_lags"] == best["n_output_lags"]
             and r["n_input_lags"] == best["n_input_lags"]]
-    paper = result.models.get("paper") if result is not None else None
+    paper = result.models.get("paper")
     criterion = sweep.criterion.removeprefix("val_").replace("_", "-")
     lines = [f"Lowest validation {criterion} NRMSE: {size} hidden "
              f"units ({best[sweep.criterion]:.4g}) of " + ", ".join(
@@ -341,7 +341,7 @@ def _sweep_figure(sweep, result=None):
         elif at_paper:
             lines.append(f"That is the paper's size, {size}: the sweep confirms it.")
     lines.append("The sweep checks the paper's choice; it does not set the sizes. Used: "
-                 + "; ".join(_chosen_sizes(result) if result is not None else []) + ".")
+                 + "; ".join(_chosen_sizes(result)) + ".")
     ax.set_title("Hidden-size sweep of the paper's structure (validation block)\n"
                  + textwrap.fill(" ".join(lines), 150), fontsize=10)
     return fig
