@@ -452,7 +452,7 @@ class NARXModel(BaseEstimator):
 
     def _init_seeds(self):
         """``random_state`` of each initialisation: ``r, r + 1, ...`` for an int ``r``."""
-        n = check_int("n_init", self.n_init, minimum=1, maximum=MAX_INIT)
+        n = self.n_init  # checked by _check_params
         r = self.random_state
         if isinstance(r, numbers.Integral) and not isinstance(r, bool):
             return [int(r) + i for i in range(n)]
