@@ -17,6 +17,7 @@ cases of few settings).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -29,6 +30,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from cstrctl._constants import MISMATCH_PARAMETERS
+from cstrctl.metrics import ClosedLoopMetrics
 from cstrctl.narx import NARXModel
 from cstrctl.plant import CSTR
 from cstrctl.simulation import run_closed_loop
@@ -64,12 +66,9 @@ METRIC_DTYPES = {
 }
 #: Columns that measure time, not behaviour: the only ones that differ between engines.
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p95", "ms_per_step", "wall_s")
-_METRIC_FIELDS = (
-    "iae", "ise", "itae", "max_overshoot", "max_settling_time", "n_unsettled",
-    "max_abs_offset", "tv_u", "time_on_bound", "n_failed", "u_min", "u_max",
-    "solve_ms_median", "solve_ms_p95", "max_settling_time_reachable",
-    "n_unsettled_reachable", "n_unreachable", "max_abs_offset_reachable",
-    "n_saturated_reachable", "n_bad_samples", "longest_bad_burst")
+#: The metrics a case's row takes from ClosedLoopMetrics: every field but the segments.
+_METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ClosedLoopMetrics)
+                       if f.name != "segments")
 
 
 @functools.cache
