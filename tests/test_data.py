@@ -1,9 +1,12 @@
 """Tests of cstrctl.data: datasets, splits, noise, output limiting, safe and atomic save/load."""
 
 import dataclasses
+import glob
 import json
 import os
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -11,10 +14,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from cstrctl.data import IdentificationConfig, IODataset, generate_identification_data
+from cstrctl.data import (
+    IdentificationConfig,
+    IODataset,
+    atomic_write,
+    generate_identification_data,
+    stale_temporaries,
+)
 from cstrctl.plant import CSTR, CSTRParams
 
 DT = 0.2
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope="module")
@@ -390,6 +400,60 @@ def test_save_load_round_trip_property(tmp_path, data, n, dt, with_x, metadata):
         train, val = ds.split()
         np.testing.assert_array_equal(np.concatenate([train.u, val.u]), ds.u)
         assert val.n_samples == round(0.25 * n)
+
+
+# ------------------------------------------------------------------ atomic writes
+TEXT = {"encoding": "utf-8", "newline": ""}
+
+
+@pytest.mark.parametrize("fsync", [False, True])
+@pytest.mark.parametrize(("mode", "old", "new"), [("wb", b"old\x00bytes", b"new bytes"),
+                                                   ("w", "old text\n", "new text\r\n")])
+def test_atomic_write_replaces_the_file_whole_or_not_at_all(tmp_path, monkeypatch, fsync,
+                                                            mode, old, new):
+    synced = []
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: synced.append(fd) or real_fsync(fd))
+    def read(path):
+        with open(path, mode.replace("w", "r"), **({} if "b" in mode else TEXT)) as fh:
+            return fh.read()
+
+    for target in (tmp_path / "kept.bin", tmp_path / "absent.bin"):
+        if target.name == "kept.bin":
+            with atomic_write(target, mode, fsync=fsync) as fh:
+                fh.write(old)
+            assert read(target) == old
+        with pytest.raises(RuntimeError, match="half way"), \
+                atomic_write(target, mode, fsync=fsync) as fh:
+            fh.write(new)
+            fh.flush()  # on the disk, under its temporary name
+            assert len(stale_temporaries(tmp_path, target.name)) == 1
+            raise RuntimeError("half way")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.bin"]
+    assert read(tmp_path / "kept.bin") == old
+    assert len(synced) == (1 if fsync else 0)  # the one write that ended, synced on asking
+    with atomic_write(tmp_path / "kept.bin", mode, fsync=fsync) as fh:
+        fh.write(new)
+    assert read(tmp_path / "kept.bin") == new and len(synced) == (2 if fsync else 0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.bin"]
+
+
+def test_a_killed_writer_leaves_the_old_file_and_a_temporary_that_is_found(tmp_path):
+    target = tmp_path / "table.parquet"
+    target.write_bytes(b"old")
+    code = ("import os, sys\nfrom cstrctl.data import atomic_write\n"
+            "with atomic_write(sys.argv[1], fsync=True) as fh:\n"
+            "    fh.write(b'half')\n    fh.flush()\n    os._exit(9)  # no clean-up runs\n")
+    done = subprocess.run([sys.executable, "-c", code, str(target)], check=False,
+                          env={**os.environ, "PYTHONPATH": ROOT})
+    assert done.returncode == 9
+    assert target.read_bytes() == b"old"
+    (left,) = stale_temporaries(tmp_path)
+    assert stale_temporaries(tmp_path, "table.parquet") == [left]
+    assert stale_temporaries(tmp_path, "other.parquet") == []
+    assert open(left, "rb").read() == b"half"
+    # hidden and not ending in the target's extension: a reader's pattern skips it
+    assert glob.glob(os.path.join(tmp_path, "*.parquet")) == [str(target)]
 
 
 def write_random_bytes(path):

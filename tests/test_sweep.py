@@ -262,6 +262,46 @@ def test_store_keeps_one_row_per_case_and_ignores_interrupted_writes(tmp_path):
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "results.parquet"), table)
 
 
+def test_a_failing_store_write_leaves_the_old_table_and_no_file_behind(tmp_path,
+                                                                      monkeypatch):
+    import pyarrow.parquet as pq
+
+    spec = spec_of({"controller": ["pi", "open-loop"], "scenario": ["steps"]})
+    d = design(spec)
+    store = ResultStore(tmp_path, {**d.dtypes, **tasks.METRIC_DTYPES})
+    first, second = d.cases
+    store.add(tasks.failed_row(first, "error", "boom"))
+    before = store.compact()
+    old = (tmp_path / "results.parquet").read_bytes()
+    real_write = pq.write_table
+    failing = ["chunk"]  # the writes that fail: the chunks, then the merged table
+
+    def half_then_fail(table, fh, **options):
+        real_write(table, fh, **options)  # the whole file, under its temporary name
+        if failing[-1] == ("chunk" if options else "results"):  # chunks are written plain
+            raise OSError("disk full")
+
+    monkeypatch.setattr(pq, "write_table", half_then_fail)
+    monkeypatch.setattr(time, "monotonic", lambda: 1e9)  # every row is written at once
+    with pytest.raises(OSError, match="disk full"):
+        store.add(tasks.failed_row(second, "error", "boom"))
+    assert sorted(os.listdir(tmp_path / "chunks")) == []
+    failing.append("results")
+    with pytest.raises(OSError, match="disk full"):
+        store.compact()  # its chunk is written, the merged table is not
+    assert [f[:6] for f in os.listdir(tmp_path / "chunks")] == ["chunk-"]
+    assert (tmp_path / "results.parquet").read_bytes() == old
+    pd.testing.assert_frame_equal(ResultStore(tmp_path, store.dtypes).read(),
+                                  store.frame([tasks.failed_row(c, "error", "boom")
+                                               for c in (first, second)]))
+    os.unlink(tmp_path / "chunks" / os.listdir(tmp_path / "chunks")[0])
+    monkeypatch.undo()
+    files = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    assert files == ["chunks", "results.parquet"]
+    assert (tmp_path / "results.parquet").read_bytes() == old
+    pd.testing.assert_frame_equal(ResultStore(tmp_path, store.dtypes).read(), before)
+
+
 def test_an_unreadable_chunk_is_ignored_and_its_cases_run_again(tmp_path, caplog):
     spec = spec_of({"controller": ["pi", "open-loop"], "scenario": ["steps"]})
     out = tmp_path / "o"

@@ -17,9 +17,10 @@ experiment, and the operations on records.
 
 from cstrctl.data._dataset import IODataset
 
-# `atomic_write`: a file replaced only once written whole (private, kept importable from
-# here for the package's other writers)
+# `atomic_write`: a file replaced only once written whole, and `stale_temporaries`: what
+# a killed writer left (private, kept importable from here for the package's other writers)
 from cstrctl.data._files import atomic_write as atomic_write
+from cstrctl.data._files import stale_temporaries as stale_temporaries
 from cstrctl.data.experiment import (
     MAX_SAMPLES,
     IdentificationConfig,

@@ -1,6 +1,7 @@
-"""File plumbing shared by the record's formats: atomic writes, what a file is, its
-format from its name, and the pieces every reader shares (sample time from a time column,
-segments from labels, the fields of a record with their lengths checked).
+"""File plumbing shared by the record's formats: atomic writes (and the temporaries a
+killed writer leaves), what a file is, its format from its name, and the pieces every
+reader shares (sample time from a time column, segments from labels, the fields of a
+record with their lengths checked).
 
 Private: :mod:`cstrctl.data.formats` and :mod:`cstrctl.data._dataset` use it.
 """
@@ -8,6 +9,7 @@ Private: :mod:`cstrctl.data.formats` and :mod:`cstrctl.data._dataset` use it.
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import uuid
 
@@ -19,7 +21,7 @@ from cstrctl._version import __version__
 
 __all__ = ["FRAME", "GAP_HINT", "IMPORT_HINT", "atomic_write", "describe_file", "file_format",
            "file_kind", "finite_values", "record_fields", "sample_time", "segment_starts_of",
-           "signal_table", "where"]
+           "signal_table", "stale_temporaries", "where"]
 
 #: File name endings of each format (lower case).
 _EXTENSIONS = {".csv": "csv", ".tsv": "csv", ".txt": "csv", ".mat": "mat", ".npz": "npz"}
@@ -141,13 +143,19 @@ def record_fields(source, kind, u, y, dt, segment_starts, names):
             "metadata": metadata}
 
 
+#: The name of a temporary file of :func:`atomic_write`: hidden, the target's name, a
+#: random tag, ``.tmp`` (so that no reader's pattern for the targets matches it).
+_TEMPORARY = ".{name}.{tag}.tmp"
+
+
 @contextlib.contextmanager
-def atomic_write(path, mode="wb"):
+def atomic_write(path, mode="wb", *, fsync=False):
     """A file object whose contents replace `path` only once written whole.
 
-    The data go to a temporary file in the target's folder, renamed into place when the
-    block ends; on any error (or interrupt) the temporary file is removed and `path` is
-    left as it was. Unlike ``tempfile.mkstemp`` (mode 0600) the file gets the umask's mode.
+    The data go to a temporary file in the target's folder (:func:`stale_temporaries`
+    finds those an interrupted process left), renamed into place when the block ends; on
+    any error (or interrupt) the temporary file is removed and `path` is left as it was.
+    Unlike ``tempfile.mkstemp`` (mode 0600) the file gets the umask's mode.
 
     Parameters
     ----------
@@ -155,24 +163,47 @@ def atomic_write(path, mode="wb"):
         Target file; its folder must exist.
     mode : {'wb', 'w'}, default='wb'
         Binary, or text (UTF-8, newlines as written).
+    fsync : bool, default=False
+        Also flush the data to the disk before the rename, so that a crash of the
+        machine (not only of the process) leaves the old file or the whole new one.
 
     Yields
     ------
     file object
     """
     path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    suffix = os.path.splitext(path)[1]
-    tmp = os.path.join(folder, f".tmp-{uuid.uuid4().hex}{suffix}")
+    folder, name = os.path.split(os.path.abspath(path))
+    tmp = os.path.join(folder, _TEMPORARY.format(name=name, tag=uuid.uuid4().hex))
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         text = {"encoding": "utf-8", "newline": ""} if "b" not in mode else {}
         with os.fdopen(fd, mode, **text) as fh:
             yield fh
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def stale_temporaries(folder, name="*"):
+    """The temporary files of :func:`atomic_write` left in `folder` by a killed process.
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+    name : str, default='*'
+        The targets' name, or a glob pattern of them.
+
+    Returns
+    -------
+    list of str
+        Paths; their contents were never renamed into place, so they can be removed.
+    """
+    pattern = _TEMPORARY.format(name=name, tag="*")
+    return sorted(glob.glob(os.path.join(glob.escape(os.fspath(folder)), pattern)))
 
 
 def file_format(path, format=None):

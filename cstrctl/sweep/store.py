@@ -19,6 +19,8 @@ import logging
 import os
 import time
 
+from cstrctl.data import atomic_write, stale_temporaries
+
 __all__ = ["COMPACT_EVERY", "FLUSH_INTERVAL", "ResultStore"]
 
 #: Chunks merged into ``results.parquet`` at once.
@@ -40,25 +42,19 @@ def _pandas():
     return pd
 
 
-def _write_atomic(table, path, *, sync=True, plain=False):
-    """Write a pyarrow `table` to `path` as Parquet: a temporary file, then os.replace.
+def _write_parquet(table, path, *, sync=True, plain=False):
+    """Write a pyarrow `table` to `path` as Parquet, atomically (:func:`atomic_write`).
 
     `sync` also flushes the file to the disk first (against a crash of the machine; a
-    killed process loses nothing written before os.replace either way); `plain` writes
+    killed process loses nothing written before the rename either way); `plain` writes
     without compression, dictionaries or statistics (a chunk: four times quicker).
     """
     import pyarrow.parquet as pq  # optional dependency (the sweep extra)
 
-    folder, name = os.path.split(path)
-    tmp = os.path.join(folder, f".{name}.{os.getpid()}.tmp")
     options = {"compression": "none", "use_dictionary": False,
                "write_statistics": False} if plain else {}
-    with open(tmp, "wb") as fh:
+    with atomic_write(path, fsync=sync) as fh:
         pq.write_table(table, fh, **options)
-        if sync:
-            fh.flush()
-            os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 class ResultStore:
@@ -78,8 +74,8 @@ class ResultStore:
         self.path = os.path.join(self.folder, "results.parquet")
         self.chunk_dir = os.path.join(self.folder, "chunks")
         os.makedirs(self.chunk_dir, exist_ok=True)
-        for stale in glob.glob(os.path.join(self.chunk_dir, ".*.tmp")) + \
-                glob.glob(os.path.join(self.folder, ".results.parquet.*.tmp")):
+        for stale in stale_temporaries(self.chunk_dir) + \
+                stale_temporaries(self.folder, "results.parquet"):
             os.unlink(stale)  # a write that was interrupted: its rows are in no file
         self._buffer = []
         self._last = 0.0
@@ -186,7 +182,7 @@ class ResultStore:
     def _write_chunk(self):
         if self._buffer:
             path = os.path.join(self.chunk_dir, f"chunk-{self._seq:08d}.parquet")
-            _write_atomic(self._arrow(self._buffer), path, sync=False, plain=True)
+            _write_parquet(self._arrow(self._buffer), path, sync=False, plain=True)
             self._seq += 1
             self._n_chunks += 1
             self._buffer = []
@@ -211,7 +207,7 @@ class ResultStore:
         import pyarrow as pa  # optional dependency (the sweep extra)
 
         table = self.read()
-        _write_atomic(pa.Table.from_pandas(table, preserve_index=False), self.path)
+        _write_parquet(pa.Table.from_pandas(table, preserve_index=False), self.path)
         for f in files:  # a kill here leaves chunks that repeat rows: read() keeps one
             os.unlink(f)
         self._n_chunks = 0
