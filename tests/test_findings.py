@@ -14,7 +14,9 @@ import re
 import numpy as np
 import pytest
 
-from cstrctl.reports import CONTROLLER_NAMES, findings, findings_lines
+from cstrctl.reports import CONTROLLER_NAMES, findings, findings_lines, run_report
+from cstrctl.reports._findings import NO_FINDINGS, findings_page_lines
+from cstrctl.workflow import RunConfig, RunResult
 
 TESTS = ("ee", "ue", "e_eu", "u2_e", "u2_e2", "ye_e2", "ye_u2")
 
@@ -277,6 +279,53 @@ def test_lines_are_wrapped_to_the_width():
     lines = findings_lines(summary(), width=60)
     assert max(len(line) for line in lines) <= 60
     assert lines[0] == "Which model controls, and why"
+
+
+def _unwrapped(lines):
+    """Wrapped findings lines joined back, a paragraph's continuations onto its dash,
+    without white space (textwrap also breaks after hyphens)."""
+    out = []
+    for line in lines:
+        if line.startswith("  "):
+            out[-1] += line
+        else:
+            out.append(line)
+    return [re.sub(r"\s+", "", line) for line in out]
+
+
+@pytest.mark.parametrize("width", [40, 61, 110, 10_000])
+@pytest.mark.parametrize("change", ["as built", "no closed loops", "nothing"])
+def test_the_text_lines_are_the_page_lines_wrapped(width, change):
+    s = summary()
+    if change == "no closed loops":
+        s["closed_loop"] = {}
+    elif change == "nothing":
+        s = {}
+    page = findings_page_lines(s)
+    headings = [text for text, bold in page if bold]
+    lines = findings_lines(s, width=width)
+    assert _unwrapped(lines) == _unwrapped(text for text, _ in page)
+    assert all(len(line) <= width for line in lines if line not in headings)
+    assert headings == [heading for heading, _ in findings(s)]
+    assert [text for text, _ in page if text.startswith("- ")] == \
+        [f"- {p}" for _, paragraphs in findings(s) for p in paragraphs]
+    assert (page == []) == (change == "nothing")
+
+
+@pytest.mark.parametrize("change", ["as built", "nothing"])
+def test_the_report_page_draws_the_page_lines(change):
+    import matplotlib.pyplot as plt
+
+    s = summary() if change == "as built" else {}
+    report = run_report(RunResult(config=RunConfig()), summary=s)
+    assert report.names[0] == "findings"
+    fig = report._pages[0][1]()
+    drawn = [(t.get_text(), t.get_weight() == "bold") for t in fig.texts[1:]]
+    plt.close(fig)
+    lines = findings_page_lines(s) or [(NO_FINDINGS, False)]
+    assert [text for text, bold in drawn if bold] == [t for t, bold in lines if bold]
+    assert _unwrapped(text for text, _ in drawn) == \
+        _unwrapped(text for text, _ in lines if text)
 
 
 # ------------------------------------------------------------------ a real run

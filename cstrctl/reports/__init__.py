@@ -23,7 +23,13 @@ import functools
 import re
 import textwrap
 
-from cstrctl.reports._findings import CONTROLLER_NAMES, findings, findings_lines
+from cstrctl.reports._findings import (
+    CONTROLLER_NAMES,
+    NO_FINDINGS,
+    findings,
+    findings_lines,
+    findings_page_lines,
+)
 from cstrctl.reports._identification import (
     correlation_n_samples,
     correlation_verdict,
@@ -354,16 +360,6 @@ def _data_figure(data):
     return fig
 
 
-def _findings_page_lines(summary):
-    lines = []
-    for heading, paragraphs in findings(summary):
-        lines.append((heading, True))
-        lines += [f"- {text}" for text in paragraphs]
-        lines.append("")
-    return lines[:-1] or ["This run has no identification or closed-loop results to draw "
-                          "findings from."]
-
-
 def run_report(result, summary=None):
     """Assemble the pages of a run's report from its result objects.
 
@@ -383,8 +379,8 @@ def run_report(result, summary=None):
     report = Report("cstrctl run report")
     if summary is not None:
         report.add("findings", functools.partial(
-            text_figure, "Findings of this run", _findings_page_lines(summary),
-            fontsize=9), png=False)
+            text_figure, "Findings of this run",
+            findings_page_lines(summary) or [NO_FINDINGS], fontsize=9), png=False)
     report.add("title", functools.partial(text_figure, "cstrctl run report",
                                           _title_lines(result), fontsize=11), png=False)
     report.add("configuration", functools.partial(text_figure, "Configuration",

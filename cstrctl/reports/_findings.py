@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 import textwrap
 
-__all__ = ["CONTROLLER_NAMES", "LOSS_MARGIN", "findings", "findings_lines"]
+__all__ = ["CONTROLLER_NAMES", "LOSS_MARGIN", "NO_FINDINGS", "findings", "findings_lines",
+           "findings_page_lines"]
 
 #: How each controller is named in the findings.
 CONTROLLER_NAMES = {"nnmpc": "NNMPC", "lmpc": "linear MPC", "pi": "PI", "nmpc": "ideal NMPC",
@@ -30,6 +31,8 @@ _TV_RATIO = 1.2
 _OFFSET = 0.02
 #: A setpoint within this of the peak concentration (mol/l) is "near the peak".
 _NEAR_PEAK = 0.15
+#: The findings page of a run with no identification or closed-loop results.
+NO_FINDINGS = "This run has no identification or closed-loop results to draw findings from."
 _VERDICT_TEXT = {"passed": "pass", "failed": "FAIL", "insufficient data": "insufficient data"}
 
 
@@ -344,24 +347,44 @@ def findings(summary):
     return [(heading, paragraphs) for heading, paragraphs in sections if paragraphs]
 
 
+def findings_page_lines(summary):
+    """:func:`findings` as the lines of a page: each heading, then its paragraphs.
+
+    Parameters
+    ----------
+    summary : dict
+        As for :func:`findings`.
+
+    Returns
+    -------
+    list of (str, bool)
+        ``(heading, True)``, then one ``("- paragraph", False)`` line per paragraph (not
+        wrapped: the page wraps them), a blank line between two sections; empty when
+        the run has no findings.
+    """
+    lines = []
+    for heading, paragraphs in findings(summary):
+        lines += [(heading, True), *((f"- {text}", False) for text in paragraphs),
+                  ("", False)]
+    return lines[:-1]
+
+
 def findings_lines(summary, width=110):
-    """:func:`findings` as wrapped text lines (headings, then indented paragraphs).
+    """:func:`findings_page_lines` as wrapped text (paragraphs indented under the dash).
 
     Parameters
     ----------
     summary : dict
         As for :func:`findings`.
     width : int, default=110
-        Characters per line.
+        Characters per paragraph line (headings are not wrapped).
 
     Returns
     -------
     list of str
     """
     lines = []
-    for heading, paragraphs in findings(summary):
-        lines.append(heading)
-        for text in paragraphs:
-            lines += textwrap.wrap(text, width, initial_indent="- ", subsequent_indent="  ")
-        lines.append("")
-    return lines[:-1]
+    for text, heading in findings_page_lines(summary):
+        lines += [text] if heading or not text else \
+            textwrap.wrap(text, width, subsequent_indent="  ")
+    return lines
