@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from cstrctl.plant import CSTR, CSTRParams
-from cstrctl.scenarios import SCENARIO_KEYS, Scenario
+from cstrctl.scenarios import SCENARIO_KEYS, Scenario, mismatch_scenario, scenario
 from cstrctl.workflow import ConfigError, RunConfig, load_config, stages
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -41,6 +41,26 @@ def test_a_table_is_the_staircase_of_its_setpoints(params, holds):
     plant = CSTR(params)
     assert s.x0[1] == pytest.approx(21.0, abs=1e-9) and _rest(plant, s.x0, s.u_prev) < 1e-9
     assert s.u_prev == min(plant.inputs_for_concentration(21.0))
+
+
+@pytest.mark.parametrize("dt", [0.2, 0.3, 0.5])
+@pytest.mark.parametrize("hold", [20.0, 7.1, 0.25, 0.1])
+def test_tables_presets_and_mismatch_scenarios_build_one_staircase(dt, hold):
+    setpoints = [21.0, 19.9, 20.5]
+    n = max(round(hold / dt), 1)  # each hold at least one sample
+    expected = np.concatenate([np.full(n, r) for r in setpoints])
+    table = {"name": "mine", "setpoints": setpoints}
+    built = [Scenario.from_dict({**table, "hold": hold}, dt=dt),
+             Scenario.from_dict({**table, "hold": [hold] * 3}, dt=dt),
+             mismatch_scenario({"k1": 1.1}, setpoints=setpoints, hold=hold, dt=dt)]
+    for s in built:
+        assert np.array_equal(s.reference, expected) and s.n_samples == expected.size
+    # a preset's staircase (steps: six setpoints of 20 s) by the same rule
+    steps = scenario("steps", dt=dt)
+    each = max(round(20.0 / dt), 1)
+    assert np.array_equal(steps.reference,
+                          np.repeat(steps.reference[::each][:6], each)[:steps.n_samples])
+    assert np.unique(steps.reference[:each]).size == 1
 
 
 def test_the_start_rests_on_the_simulated_plant():

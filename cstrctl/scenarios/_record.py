@@ -420,8 +420,7 @@ class Scenario:
         if "plant_mismatch" in fields and not isinstance(fields["plant_mismatch"], Mapping):
             raise TypeError(f"`plant_mismatch` must be {SCENARIO_KEYS['plant_mismatch']}; "
                             f"got {fields['plant_mismatch']!r}.")
-        reference = np.concatenate([np.full(max(round(h / dt), 1), float(r))
-                                    for r, h in zip(setpoints, holds, strict=True)])
+        reference = _staircase(setpoints, holds, dt)
         fields.setdefault("seed", seed)
         fields.update(dt=dt, n_samples=reference.size, reference=reference)
         if "x0" in fields:
@@ -488,7 +487,14 @@ def _check_bad_samples(bad_samples, n_samples):
 
 
 def _staircase(values, hold, dt):
-    return np.repeat(np.asarray(values, dtype=float), max(round(hold / dt), 1))
+    """The reference that steps through `values`, each held for its `hold`.
+
+    `hold` (s) is one number for every value or one per value; each is at least one
+    sample of `dt` (s).
+    """
+    values = np.asarray(values, dtype=float)
+    holds = np.broadcast_to(np.asarray(hold, dtype=float), values.shape)
+    return np.repeat(values, [max(round(float(h) / dt), 1) for h in holds])
 
 
 def _resize(reference, n_samples):
