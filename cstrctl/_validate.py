@@ -4,10 +4,12 @@ name the argument, say what was expected, say what was got."""
 from __future__ import annotations
 
 import numbers
+import re
 
 import numpy as np
 
-__all__ = ["as_float_array", "check_finite_positive", "check_int", "check_rng"]
+__all__ = ["as_float_array", "check_finite_positive", "check_int", "check_rng",
+           "rename_keys"]
 
 
 def check_finite_positive(name, value, *, allow_zero=False):
@@ -74,3 +76,35 @@ def as_float_array(name, value, *, shape, allow_column=False):
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"`{name}` must be finite; got NaN or inf.")
     return arr
+
+
+def rename_keys(message, renames):
+    """`message` with the keys it names in backticks written as `renames` says.
+
+    A key is named where a name in backticks starts with it, followed by the closing
+    backtick, an index (``[``), a dot or a space; longer keys are matched first
+    (``n_samples`` before ``n``) and every place is renamed once. So an object's error
+    speaks in the names of the file or the table it was built from.
+
+    Parameters
+    ----------
+    message : str
+    renames : mapping of str to str
+        Old key -> new key, e.g. ``{"hold": "custom[0].hold"}``.
+
+    Returns
+    -------
+    str
+        The message (unchanged when it names none of the keys).
+
+    Examples
+    --------
+    >>> rename_keys("`N2` must be >= `Nu`; got N2=1.", {"N2": "mpc.N2", "Nu": "mpc.Nu"})
+    '`mpc.N2` must be >= `mpc.Nu`; got N2=1.'
+    >>> rename_keys("`hold[1]` must be > 0.", {"hold": "custom[2].hold"})
+    '`custom[2].hold[1]` must be > 0.'
+    """
+    if not renames:
+        return message
+    keys = "|".join(re.escape(key) for key in sorted(renames, key=len, reverse=True))
+    return re.sub(rf"`({keys})(?=[`\[. ])", lambda m: f"`{renames[m.group(1)]}", message)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from cstrctl import __version__
 from cstrctl._constants import CONTROLLERS, MISMATCH_PARAMETERS
+from cstrctl._validate import rename_keys
 from cstrctl.scenarios import scenario
 from cstrctl.sweep.spec import CONFIG_SECTIONS, MAX_CASES, _config_key_type
 from cstrctl.workflow import ConfigError
@@ -329,9 +330,8 @@ def _check_plant(base, factors):
     try:
         return dataclasses.replace(p, **scaled)
     except (TypeError, ValueError) as exc:
-        message = str(exc)
-        for name in MISMATCH_PARAMETERS:
-            message = message.replace(f"`{name}`", f"`mismatch.{name}`")
+        message = rename_keys(str(exc), {name: f"mismatch.{name}"
+                                         for name in MISMATCH_PARAMETERS})
         label = mismatch_label(dict(zip(MISMATCH_PARAMETERS, factors, strict=True)))
         raise ConfigError(f"the simulated plant of the mismatch ({label}) is not a valid "
                           f"plant: {message}") from exc

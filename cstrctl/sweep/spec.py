@@ -37,7 +37,7 @@ import numpy as np
 from scipy.stats import qmc
 
 from cstrctl._constants import CONTROLLERS, MISMATCH_PARAMETERS, SCENARIOS
-from cstrctl._validate import check_int
+from cstrctl._validate import check_int, rename_keys
 from cstrctl.workflow import SECTIONS, ConfigError, RunConfig, load_config, read_toml
 
 __all__ = ["CASE_AXES", "CONFIG_SECTIONS", "MAX_CASES", "LatinHypercubeSpec", "SweepSpec",
@@ -362,7 +362,7 @@ def _grid(table):
             try:
                 checked.append(_check_value(axis, value))
             except ConfigError as exc:
-                raise ConfigError(str(exc).replace(f"`{axis}", f"`{key}", 1)) from exc
+                raise ConfigError(rename_keys(str(exc), {axis: key})) from exc
         if len(set(checked)) != len(checked):
             _fail(key, "a list without repetitions", values)
         out.append((axis, tuple(checked)))
@@ -399,7 +399,7 @@ def _lhs(table):
                 try:
                     _check_value(axis, b)
                 except ConfigError as exc:
-                    raise ConfigError(str(exc).replace(f"`{axis}", f"`{key}", 1)) from exc
+                    raise ConfigError(rename_keys(str(exc), {axis: key})) from exc
         low, high = bounds
         if not low < high:
             _fail(key, "a range [low, high] with low < high", bounds)

@@ -17,6 +17,8 @@ import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+from cstrctl._validate import rename_keys
+
 __all__ = ["ConfigError", "Section", "build", "dataclass_keys", "plain", "read_toml",
            "value_keys", "values_of"]
 
@@ -169,10 +171,7 @@ def _coerce(key, hint, value):
 
 def _name_keys(message, path, keys):
     """The object's message with each `key` it names written in full (`section.key`)."""
-    named = message
-    for key in keys:
-        named = named.replace(f"`{key}`", f"`{path}.{key}`")
-        named = named.replace(f"`{key}[", f"`{path}.{key}[")  # an entry: `custom[0].hold`
+    named = rename_keys(message, {key: f"{path}.{key}" for key in keys})
     return named if named != message else f"[{path}] {message}"
 
 

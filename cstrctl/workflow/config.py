@@ -21,6 +21,7 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from cstrctl._validate import rename_keys
 from cstrctl.controllers import LinearMPCConfig, MPCConfig, NMPCConfig, NNMPCConfig
 from cstrctl.data import IdentificationConfig
 from cstrctl.narx import BEST_DATA, CONTROL_DATA, NARXModel
@@ -299,12 +300,12 @@ class RunConfig:
         try:
             self.scenarios.mismatch_scenarios(CSTR(self.plant), self.data.dt)
         except (TypeError, ValueError) as exc:
-            raise ConfigError(str(exc).replace("`mismatch`", "`scenarios.mismatch`")
+            raise ConfigError(rename_keys(str(exc), {"mismatch": "scenarios.mismatch"})
                               ) from exc
         try:
             self.scenarios.custom_scenarios(CSTR(self.plant), self.data.dt)
         except (TypeError, ValueError) as exc:
-            raise ConfigError(str(exc).replace("`custom[", "`scenarios.custom[")) from exc
+            raise ConfigError(rename_keys(str(exc), {"custom": "scenarios.custom"})) from exc
 
     # ----------------------------------------------------------------- building
     @classmethod

@@ -11,13 +11,12 @@ checks where it has them.
 from __future__ import annotations
 
 import numbers
-import re
 import types
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from cstrctl._constants import MISMATCH_PARAMETERS, MODEL_PRESETS, SCENARIOS, SWEEP_CRITERIA
-from cstrctl._validate import check_finite_positive, check_int
+from cstrctl._validate import check_finite_positive, check_int, rename_keys
 from cstrctl.controllers import PIController
 from cstrctl.narx import BEST_PARAMS, CONTROL_PARAMS, PAPER_PARAMS, NARXModel
 from cstrctl.scenarios import (
@@ -217,17 +216,14 @@ class SweepSettings:
         swept = [name for name in _SWEPT if name in self.model.params]
         if swept:
             raise ValueError(f"`model` must not set {swept}: the sweep sets them.")
-        renamed = {"`hidden_layer_size`": "`hidden_sizes`", "`n_output_lags`": "`lag_orders`",
-                   "`n_input_lags`": "`lag_orders`"}
+        renamed = {"hidden_layer_size": "hidden_sizes", "n_output_lags": "lag_orders",
+                   "n_input_lags": "lag_orders"}
         for na, nb in self.lag_orders:
             for h in self.hidden_sizes:
                 try:  # each fit of the grid, by the model's own checks
                     NARXModel(na, nb, hidden_layer_size=h, **self.model.params)._check_params()
                 except (TypeError, ValueError) as exc:
-                    message = str(exc)
-                    for old, new in renamed.items():
-                        message = message.replace(old, new)
-                    raise type(exc)(message) from exc
+                    raise type(exc)(rename_keys(str(exc), renamed)) from exc
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -525,8 +521,8 @@ class _naming:
     def __exit__(self, kind, exc, traceback):
         if exc is None or not isinstance(exc, TypeError | ValueError):
             return False
-        names = "|".join(re.escape(key) for key in sorted(self.keys, key=len, reverse=True))
-        message = re.sub(rf"`({names})(?=[`\[. ])", rf"`custom[{self.index}].\1", str(exc))
+        message = rename_keys(str(exc), {key: f"custom[{self.index}].{key}"
+                                         for key in self.keys})
         if message == str(exc):
             message = f"`custom[{self.index}]`: {message}"
         raise type(exc)(message) from exc
