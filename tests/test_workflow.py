@@ -957,3 +957,16 @@ def test_summary_has_the_reachable_fields(factors):
         value = getattr(m, key)
         assert entry[key] == (value if math.isfinite(value) else None)
     json.dumps(entry, allow_nan=False)
+
+
+def test_a_sweep_task_names_its_grid_point_as_the_sweep_point_takes_it():
+    # the named fields are the function's parameters, so a task cannot pass them shifted
+    assert stages._SweepPoint._fields == tuple(
+        inspect.signature(stages._sweep_point).parameters)
+    config = RunConfig.from_dict({"sweep": {"hidden_sizes": [3, 5],
+                                            "lag_orders": [[2, 2], [3, 1]]}})
+    tasks = stages._sweep_tasks(config, "train", "validation")
+    assert [(t.args.lags, t.args.hidden) for t in tasks] == [
+        ((2, 2), 3), ((2, 2), 5), ((3, 1), 3), ((3, 1), 5)]
+    assert all(t.function is stages._sweep_point and t.args.train == "train"
+               and t.args.k == config.sweep.k for t in tasks)

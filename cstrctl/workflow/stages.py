@@ -13,6 +13,7 @@ import dataclasses
 import logging
 import os
 import time
+import typing
 import warnings
 
 import numpy as np
@@ -200,11 +201,32 @@ def run_sweep(config, train, validation):
     return _sweep_result(config, _map(_sweep_tasks(config, train, validation), 1))
 
 
+class _Task(typing.NamedTuple):
+    """One task of :func:`_map`: ``function(*args)``."""
+
+    function: typing.Callable
+    args: tuple
+
+
+class _SweepPoint(typing.NamedTuple):
+    """The arguments of :func:`_sweep_point`: one grid point of the sweep."""
+
+    train: object
+    validation: object
+    lags: tuple
+    hidden: int
+    k: int
+    criterion: str
+    random_state: int
+    params: dict
+
+
 def _sweep_tasks(config, train, validation):
     """One task per grid point of the sweep (lag orders, then hidden sizes)."""
     s = config.sweep
-    return [(_sweep_point, (train, validation, lags, hidden, s.k, s.criterion,
-                            s.random_state, dict(s.model.params)))
+    return [_Task(_sweep_point, _SweepPoint(train, validation, lags, hidden, s.k,
+                                            s.criterion, s.random_state,
+                                            dict(s.model.params)))
             for lags in s.lag_orders for hidden in s.hidden_sizes]
 
 
@@ -350,8 +372,9 @@ def stage_identification(result, progress):
              (_fit_control, (c.models.control.model(), c.control_data, result.data))]
     # on workers the two long fits go first, then the sweep's largest networks
     n = len(sweep)
-    first = [n + 2, n + 1, *sorted(range(1, n + 1), key=lambda i: -tasks[i][1][3]), 0]
-    labels = ["fit paper", *(f"sweep {task[1][2]} {task[1][3]} hidden" for task in sweep),
+    first = [n + 2, n + 1, *sorted(range(1, n + 1), key=lambda i: -tasks[i].args.hidden), 0]
+    labels = ["fit paper", *(f"sweep {task.args.lags} {task.args.hidden} hidden"
+                             for task in sweep),
               "fit best (and its record)", "fit control (and its records)"]
     out = _map(tasks, N_WORKERS, first=first, labels=labels)
     result.models["paper"] = out[0]
