@@ -26,7 +26,7 @@ import warnings
 import numpy as np
 
 from cstrctl import CSTR, __version__
-from cstrctl._constants import METHODS
+from cstrctl._constants import BIAS_CORRECTIONS, METHODS
 from cstrctl.controllers import (
     NNMPC,
     IdealNMPC,
@@ -46,7 +46,7 @@ def load_model(path, loss):
 
     from cstrctl.data import IdentificationConfig, generate_identification_data
 
-    data = generate_identification_data(IdentificationConfig(n_samples=8000, seed=0))
+    data = generate_identification_data(IdentificationConfig())  # MATLAB's record
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         return NARXModel(loss=loss, random_state=0).fit(data)
@@ -71,9 +71,9 @@ def main(argv=None):
                         help="training loss of the fitted model (default: k_step)")
     parser.add_argument("--scenarios", nargs="+", default=["steps", "matlab-demo",
                                                              "near-peak"])
-    parser.add_argument("--methods", nargs="+", default=list(METHODS))
-    parser.add_argument("--bias", nargs="+", default=["none"],
-                        help="NNMPC bias corrections to run (none, one-step, parallel)")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--bias", nargs="+", default=["none"], choices=BIAS_CORRECTIONS,
+                        help=f"NNMPC bias corrections to run ({', '.join(BIAS_CORRECTIONS)})")
     args = parser.parse_args(argv)
 
     plant = CSTR()

@@ -17,6 +17,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 
 import numpy as np
@@ -56,28 +57,30 @@ def main(argv=None):
 
     print(f"cstrctl {__version__}, numpy {np.__version__}, Python {platform.python_version()}"
           f", {platform.machine()}; median (min) of {repeats} repeats")
+    matlab = IdentificationConfig()  # MATLAB's training record: 8000 samples, seed 0
+    n_matlab = matlab.n_samples
     rows = {}
-    for n in (8000, 100_000):
-        config = IdentificationConfig(n_samples=n, seed=0)
+    for n in (n_matlab, 100_000):
+        config = dataclasses.replace(matlab, n_samples=n)
         med, best, ds = median_time(lambda c=config: generate_identification_data(c), repeats)
         rows[n] = (med, ds)
         print(f"generate_identification_data, {n:>7} samples: {med:8.3f} s ({best:.3f} s), "
               f"{1e6 * med / n:6.1f} us/sample")
 
     for limits in ((20.0, 23.0), (21.0, 22.0)):
-        config = IdentificationConfig(n_samples=8000, seed=0, output_limits=limits)
+        config = dataclasses.replace(matlab, output_limits=limits)
         med, best, ds = median_time(lambda c=config: generate_identification_data(c), repeats)
-        print(f"  with output limits {limits},  8000 samples: {med:8.3f} s ({best:.3f} s), "
-              f"{len(ds.segment_starts)} segments")
+        print(f"  with output limits {limits}, {n_matlab:>5} samples: {med:8.3f} s "
+              f"({best:.3f} s), {len(ds.segment_starts)} segments")
 
-    fast_time, fast = rows[8000]
+    fast_time, fast = rows[n_matlab]
     plant = CSTR()
     for label, baseline in (("CSTR.step per sample", step_per_sample),
                             ("solve_ivp DOP853 per sample", naive_per_sample)):
         base_time, base_best, x_base = median_time(
             lambda b=baseline: b(plant, fast.x[0], fast.u[:, 0], fast.dt), repeats)
-        print(f"baseline, {label:>27}, 8000 samples: {base_time:8.3f} s ({base_best:.3f} s);"
-              f" speed-up {base_time / fast_time:5.1f}x; "
+        print(f"baseline, {label:>27}, {n_matlab} samples: {base_time:8.3f} s "
+              f"({base_best:.3f} s); speed-up {base_time / fast_time:5.1f}x; "
               f"max |x - x_baseline| {np.abs(fast.x - x_base).max():.1e}")
 
 

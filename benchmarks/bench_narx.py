@@ -2,11 +2,12 @@
 
 Run:  python benchmarks/bench_narx.py [--repeats 3] [--skip-best]
 
-Training: the paper's 8000 samples (seed 0) for the paper's 4-7-1 model, and the best
-recipe's own data (cstrctl.narx.BEST_DATA) for the best model. Test: the 2000-sample
-record of seed 1. NRMSE = RMSE / std(y_test), each at the model's own sample time
-(the test record is resampled with decimate_io for a coarser model), with the
-persistence baseline yhat(t) = y(t-k) at the same sample time.
+Training: the paper's record (MATLAB's 8000 samples, ``IdentificationConfig()``) for the
+paper's 4-7-1 model (cstrctl.narx.PAPER_PARAMS), and the best recipe's own data
+(cstrctl.narx.BEST_DATA) for the best model. Test: the 2000-sample record of seed 1.
+NRMSE = RMSE / std(y_test), each at the model's own sample time (the test record is
+resampled with decimate_io for a coarser model), with the persistence baseline
+yhat(t) = y(t-k) at the same sample time.
 
 Each record starts at the steady state of w1 = 1, so its pre-history is known: a model
 with a long input memory (the best model remembers 32 samples of 5 s) is scored twice,
@@ -45,23 +46,30 @@ def main(argv=None):
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore", ConvergenceWarning)
 
-    train = generate_identification_data(IdentificationConfig(n_samples=8000, seed=0))
+    train = generate_identification_data(IdentificationConfig())  # MATLAB's record
     test = generate_identification_data(IdentificationConfig(n_samples=2000, seed=1))
-    X, t = lag_embed(train.u, train.y)
+    p = PAPER_PARAMS
+    X, t = lag_embed(train.u, train.y, n_output_lags=p["n_output_lags"],
+                     n_input_lags=p["n_input_lags"], input_delay=p["input_delay"])
+    paper_net = f"{X.shape[1]}-{p['hidden_layer_size']}-1"
+
+    def regressor(max_nfev):
+        return NARXRegressor(p["hidden_layer_size"], activation=p["activation"],
+                             max_nfev=max_nfev, random_state=0)
 
     print("fit times (median of", args.repeats, "repeats)")
-    t_mlp, _, _ = median_time(lambda: NARXRegressor(7, max_nfev=0, random_state=0).fit(X, t),
-                              args.repeats)
-    t_all, _, reg = median_time(lambda: NARXRegressor(7, random_state=0).fit(X, t),
-                                args.repeats)
+    t_mlp, _, _ = median_time(lambda: regressor(0).fit(X, t), args.repeats)
+    t_all, _, reg = median_time(lambda: regressor(p["max_nfev"]).fit(X, t), args.repeats)
     res = reg.optimize_result_
-    print(f"  4-7-1 on 8000 samples: MLPRegressor init {t_mlp:.2f} s, + LM "
-          f"{t_all - t_mlp:.2f} s ({res.nfev} evaluations, {res.n_iter} Jacobians) "
+    print(f"  {paper_net} on {train.n_samples} samples: MLPRegressor init {t_mlp:.2f} s, "
+          f"+ LM {t_all - t_mlp:.2f} s ({res.nfev} evaluations, {res.n_iter} Jacobians) "
           f"= {t_all:.2f} s")
     t_paper, _, paper = median_time(
         lambda: NARXModel(**PAPER_PARAMS, random_state=0).fit(train), args.repeats)
     print(f"  NARXModel paper preset: {t_paper:.2f} s")
-    models = [("paper 4-7-1, one-step LM, dt 0.2 s, 8000 samples", paper)]
+    loss = p["loss"].replace("_", "-")
+    models = [(f"paper {paper_net}, {loss} LM, dt {paper.dt_:g} s, "
+               f"{train.n_samples} samples", paper)]
     if not args.skip_best:
         t0 = time.perf_counter()
         big = generate_identification_data(IdentificationConfig(**BEST_DATA))

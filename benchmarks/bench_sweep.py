@@ -32,19 +32,28 @@ import tempfile
 
 from cstrctl import __version__
 from cstrctl.sweep import DaskEngine, LokyEngine, SweepSpec, design, run
+from cstrctl.workflow import read_toml
 
-CONTROLLERS = ["nnmpc", "lmpc", "pi", "nmpc", "open-loop"]
+#: The robustness preset, whose base, controllers, scenario and noise levels the mix takes.
+PRESET = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                      "sweeps", "robustness.toml")
+#: The preset's simulated plants the mix keeps: the nominal one and three single factors.
 MISMATCH = [{}, {"k1": 1.1}, {"Cb1": 0.9}, {"w2": 1.1}]
 
 
-def preset_mix(n_seeds, controllers=CONTROLLERS):
-    """The robustness preset's cases: 5 controllers x 4 plants x 2 noise levels x seeds."""
-    return SweepSpec.from_dict({
-        "sweep": {"name": "throughput: the robustness mix"},
-        "base": {"scenarios": {"names": ["steps"]}},
-        "grid": {"controller": list(controllers), "scenario": ["steps"],
-                 "seed": list(range(n_seeds)), "noise_std": [0.01, 0.02],
-                 "mismatch": MISMATCH}})
+def preset_mix(n_seeds, controllers=None):
+    """The robustness preset's cases on 4 of its plants and `n_seeds` seeds (5
+    controllers x 4 plants x 2 noise levels x seeds); `controllers` to keep fewer."""
+    preset = read_toml(PRESET)
+    grid = dict(preset["grid"])
+    missing = [m for m in MISMATCH if m not in grid["mismatch"]]
+    if missing:
+        raise SystemExit(f"{PRESET} no longer has the plants {missing}: update MISMATCH.")
+    grid.update(seed=list(range(n_seeds)), mismatch=MISMATCH)
+    if controllers is not None:
+        grid["controller"] = list(controllers)
+    return SweepSpec.from_dict({"sweep": {"name": "throughput: the robustness mix"},
+                                "base": preset["base"], "grid": grid})
 
 
 def cheap(n_seeds, duration):

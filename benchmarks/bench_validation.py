@@ -23,15 +23,11 @@ import statistics
 import time
 
 import numpy as np
-from _cstr_reference import arx_regressors, rk4
+from _cstr_reference import DT, arx_regressors, simulate_states
 from scipy import signal, stats
 
 from cstrctl.excitation import random_steps
-from cstrctl.plant import CSTR
 from cstrctl.validation import CORRELATION_TESTS, correlation_tests
-
-DT = 0.2
-X0 = np.array([30.25, 21.4764])
 
 
 def timed(fn, repeats):
@@ -107,18 +103,6 @@ def bench_null(n_trials, n):
           f"nominal 0.05 (+- {margin:.3f} at 3 s.e.)")
 
 
-def simulate_batch(U, substeps=4):
-    """The CSTR for a batch of input records, fixed-step RK4 (1e-9 from CSTR.simulate)."""
-    plant = CSTR()
-    x = np.tile(X0, (U.shape[0], 1))
-    Y = np.empty(U.shape)
-    h = DT / substeps
-    for k in range(U.shape[1]):
-        Y[:, k] = x[:, 1]
-        x = rk4(plant, x, U[:, k], h, substeps)
-    return Y
-
-
 def arx_residuals(u, y, na=2, nb=2):
     X, target, m = arx_regressors(u, y, na, nb)
     theta, *_ = np.linalg.lstsq(X, target, rcond=None)
@@ -144,7 +128,7 @@ def bench_power(n_trials, n):
     for hold in ((0.2, 2.0), (1.0, 4.0), (5.0, 20.0)):
         U = np.array([random_steps(n, DT, hold_min=hold[0], hold_max=hold[1], rng=rng)
                       for _ in range(n_trials)])
-        Y = simulate_batch(U)
+        Y = simulate_states(U)[:, :, 1]
         results = []
         for u, y in zip(U, Y, strict=True):
             uu, yy, e = arx_residuals(u, y)

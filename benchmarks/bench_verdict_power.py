@@ -61,7 +61,7 @@ import time
 import warnings
 
 import numpy as np
-from _cstr_reference import arx_regressors, rk4
+from _cstr_reference import DT, arx_regressors, rk4, simulate_states
 from scipy import signal, stats
 from threadpoolctl import threadpool_limits
 
@@ -77,8 +77,6 @@ from cstrctl.validation import (
 )
 from cstrctl.validation.verdict import MIN_EFFECT, MIN_POWER
 
-DT = 0.2
-X0 = np.array([30.25, 21.4764])
 ALPHA = 0.05
 N_DRAWS = 10_000
 NULL_SEED = 20240610
@@ -169,7 +167,7 @@ def count_pvalue(test):
 def verdicts(e, u, y):
     """Per rule: (set of tests rejected at alpha, overall rejected); the package's
     verdicts under 'package', 'insufficient' the tests reported as insufficient data."""
-    result = correlation_tests(e, u, y=y)
+    result = correlation_tests(e, u, y=y, alpha=ALPHA)
     n = result.n_samples
     span = 2 * result.max_lag
     rhos = {"u": correlation(u, u, np.arange(span + 1)),
@@ -194,18 +192,6 @@ def verdicts(e, u, y):
 
 
 # ------------------------------------------------------------------------- scenarios
-def simulate_states(U, substeps=4):
-    """The CSTR for a batch of input records, fixed-step RK4: states (n_rec, n, 2)."""
-    plant = CSTR()
-    x = np.tile(X0, (U.shape[0], 1))
-    X = np.empty((*U.shape, 2))
-    h = DT / substeps
-    for k in range(U.shape[1]):
-        X[:, k] = x
-        x = rk4(plant, x, U[:, k], h, substeps)
-    return X
-
-
 def arx_fit(u, y, na=2, nb=2):
     X, target, _ = arx_regressors(u, y, na, nb)
     theta, *_ = np.linalg.lstsq(X, target, rcond=None)
