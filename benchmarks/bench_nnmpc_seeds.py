@@ -23,7 +23,8 @@ from cstrctl import CSTR, narx
 from cstrctl.controllers import NNMPC, IdealNMPC, NMPCConfig, NNMPCConfig
 from cstrctl.simulation import run_closed_loop, scenario
 
-SCENARIOS = ("steps", "matlab-demo")
+#: The scenarios of issue 10's seed target.
+SEED_SCENARIOS = ("steps", "matlab-demo")
 
 
 def main(argv=None):
@@ -31,8 +32,9 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = parser.parse_args(argv)
     plant = CSTR()
-    ideal = {name: run_closed_loop(plant, IdealNMPC(plant, NMPCConfig()),
-                                   scenario(name)).metrics() for name in SCENARIOS}
+    scenarios = {name: scenario(name) for name in SEED_SCENARIOS}  # built once, every row
+    ideal = {name: run_closed_loop(plant, IdealNMPC(plant, NMPCConfig()), sc).metrics()
+             for name, sc in scenarios.items()}
     for name, m in ideal.items():
         print(f"ideal NMPC {name:>11}: IAE {m.iae:.3f}  TV(u) {m.tv_u:.2f}")
     for seed in args.seeds:
@@ -41,8 +43,8 @@ def main(argv=None):
             warnings.simplefilter("ignore")
             model = narx.fit_control_model(random_state=seed)
         fit_time = time.perf_counter() - start
-        for name in SCENARIOS:
-            m = run_closed_loop(plant, NNMPC(model, NNMPCConfig()), scenario(name)).metrics()
+        for name, sc in scenarios.items():
+            m = run_closed_loop(plant, NNMPC(model, NNMPCConfig()), sc).metrics()
             offsets = np.round([abs(s.offset) for s in m.segments], 4)
             print(f"seed {seed} (fit {fit_time:.1f} s) {name:>11}: IAE {m.iae:.3f} "
                   f"({100 * (m.iae / ideal[name].iae - 1):+.2f} %)  TV(u) {m.tv_u:.2f} "

@@ -220,9 +220,9 @@ def main(argv=None):
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; {kernels}; {peer}")
 
     sc = scenario(args.scenario)
+    warm = scenario(args.scenario, n_samples=20, reference=[sc.reference_signal()[0]] * 20)
     for make in factories.values():  # warm up: kernels compiled or loaded, caches built
-        _run(plant, make, scenario(args.scenario, n_samples=20,
-                                   reference=[sc.reference_signal()[0]] * 20))
+        _run(plant, make, warm)
     runs = {name: [] for name in factories}
     for _ in range(args.repeats):
         for name, make in factories.items():
