@@ -54,27 +54,29 @@ def _jacobian(dy, Nu, N1, sqrt_rho, jac):
             jac[n + a, b] = sqrt_rho * (1.0 if a == b else (-1.0 if b == a - 1 else 0.0))
 
 
-def _predict(v, y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logistic, bias, N2):
+def _predict(v, y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logistic, S_tank, tb, tc, At, lt, bias,
+             N2):
     u_full = np.empty(N2)
     for i in range(N2):
         u_full[i] = v[min(i, v.size - 1)]
     yhat, dy = _recursion(y_start, Z_past, C_past, u_full, Ay, Au, ly, lu, w, nk, K,
-                          logistic)
+                          logistic, S_tank, tb, tc, At, lt)
     if bias != 0.0:
         for i in range(N2):
             yhat[i] += bias
     return yhat, dy
 
 
-def _gauss_newton_loops(y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logistic, bias,
-                        N1, sqrt_rho, r_track, u_prev, v0, lb, ub, max_iter, tol):
+def _gauss_newton_loops(y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logistic,
+                        S_tank, tb, tc, At, lt, bias, N1, sqrt_rho, r_track, u_prev, v0, lb, ub,
+                        max_iter, tol):
     """``(v, code, nit, yhat, dyhat_du)``; `code` indexes :data:`STATUS_MESSAGES`."""
     n = v0.size
     N2 = Z_past.shape[0]
     m = r_track.size + n
     v = v0.copy()
     yhat, dy = _predict(v, y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logistic,
-                        bias, N2)
+                        S_tank, tb, tc, At, lt, bias, N2)
     e = np.empty(m)
     _residuals(yhat, v, r_track, u_prev, N1, sqrt_rho, e)
     J = 0.0
@@ -119,7 +121,7 @@ def _gauss_newton_loops(y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logis
                 v_new[a] = min(max(v[a] + qp[a], lb[a]), ub[a])
                 step[a] = v_new[a] - v[a]
             yhat_new, dy_new = _predict(v_new, y_start, Z_past, C_past, Ay, Au, ly, lu, w,
-                                        nk, K, logistic, bias, N2)
+                                        nk, K, logistic, S_tank, tb, tc, At, lt, bias, N2)
             _residuals(yhat_new, v_new, r_track, u_prev, N1, sqrt_rho, e_new)
             J_new = 0.0
             for i in range(m):
@@ -174,9 +176,10 @@ def gauss_newton_kernel():
     Returns
     -------
     callable or None
-        ``kernel(y_start, Z_past, C_past, Ay, Au, ly, lu, v, nk, K, logistic, bias, N1,
-        sqrt_rho, r_track, u_prev, v0, lb, ub, max_iter, tol)
-        -> (plan, code, nit, yhat, dyhat_du)``.
+        ``kernel(y_start, Z_past, C_past, Ay, Au, ly, lu, v, nk, K, logistic, S_tank, tb,
+        tc, At, lt, bias, N1, sqrt_rho, r_track, u_prev, v0, lb, ub, max_iter, tol)
+        -> (plan, code, nit, yhat, dyhat_du)`` (the leading arguments are
+        :meth:`cstrctl.narx.HorizonContext.kernel_arguments`).
     """
     predict = compiled(_predict, _recursion=_recursion)
     if predict is None:
@@ -185,6 +188,7 @@ def gauss_newton_kernel():
                       _residuals=_residuals, _jacobian=_jacobian)
     # the argument types of NNMPC's calls: float arrays (C order), ints, a bool, floats
     one, row = np.ones(1), np.ones((1, 1))
-    kernel(one, row, one, row, row, one, one, one, 0, 1, False, 0.0, 1, 1.0, one, 0.0, one,
-           -one, one, 1, 1e-6)
+    no_tank, none = np.zeros((1, 0)), np.zeros(0)
+    kernel(one, row, one, row, row, one, one, one, 0, 1, False, no_tank, none, none,
+           np.zeros((0, 1)), none, 0.0, 1, 1.0, one, 0.0, one, -one, one, 1, 1e-6)
     return kernel

@@ -21,6 +21,20 @@ raw input lags (``w_l = a^l (1 - a) / (1 - a^L)``, ``a = exp(-1/tau)``, ``l = 0.
 lag 0 = ``u[t-1-nk]``): like the block means, a fixed linear map of the raw input
 history (:func:`filter_weights`), so the horizon Jacobian, the free run and the
 python-control state need nothing else.
+
+Long input memory as tank filters: ``input_tanks = ((tau_1, c_1), ...)`` appends one
+column per tank, the outflow of a gravity-drained tank fed by ``u + c`` and run over the
+``tank_length`` most recent raw inputs (:func:`tank_features`)::
+
+    z <- z + (u + c) - b sqrt(z),    q = b sqrt(z) - c,    b = sqrt(2 (1 + c) / tau_1)
+
+(``z`` the tank's content in input x samples, started at its steady state for the
+window's oldest input). At a steady input ``q = u``; after a step the filter follows
+with a time constant ``2 (q + c) / b**2`` samples that grows with its own value
+(``tau_1`` at ``q = 1``): the mass balance of the plant's level, ``dh/dt = w1 + w2 -
+0.2 sqrt(h)``, whose time constant runs from ~5 s (empty) to ~200 s (``w1 = 4``), which
+no fixed linear filter can follow. Not a linear map of the input history: the horizon,
+the free run and the python-control state evaluate it from the raw window.
 """
 
 from __future__ import annotations
@@ -35,7 +49,7 @@ from cstrctl._validate import check_finite_positive, check_int
 from cstrctl.data import _check_record, decimate_io
 
 __all__ = ["MAX_LAG", "block_lengths", "block_matrix", "filter_weights", "input_features",
-           "lag_embed"]
+           "lag_embed", "tank_coefficients", "tank_features", "tank_step"]
 
 #: Largest lag order, input delay, block count and block length, and largest input
 #: history ``n_input_lags + input_delay + sum of the block lengths`` (samples at the
@@ -43,18 +57,136 @@ __all__ = ["MAX_LAG", "block_lengths", "block_matrix", "filter_weights", "input_
 MAX_LAG = 10_000
 
 
-def _max_lag(n_output_lags, n_input_lags, input_delay, input_blocks=None, filters=None):
-    return max(n_output_lags, input_delay + _raw_span(n_input_lags, input_blocks, filters))
+def _max_lag(n_output_lags, n_input_lags, input_delay, input_blocks=None, filters=None,
+             tanks=None):
+    return max(n_output_lags,
+               input_delay + _raw_span(n_input_lags, input_blocks, filters, tanks))
 
 
 def _block_span(input_blocks):
     return sum(block_lengths(input_blocks))
 
 
-def _raw_span(n_input_lags, input_blocks=None, filters=None):
-    """Raw input lags the regressors read (dense lags and blocks, or the filters' kernel)."""
+def _raw_span(n_input_lags, input_blocks=None, filters=None, tanks=None):
+    """Raw input lags the regressors read (dense lags and blocks, the filters' kernel, the
+    tanks' window)."""
     span = n_input_lags + _block_span(input_blocks)
-    return max(span, filters[1]) if filters else span
+    if filters:
+        span = max(span, filters[1])
+    return max(span, tanks[1]) if tanks else span
+
+
+def _check_tanks(input_tanks, tank_length=None):
+    """``None`` or ``(((tau_1, c), ...), length)`` from tank pairs and a window length.
+
+    ``tank_length`` defaults to ``ceil(8 * max(tau_1))`` (``2 tau`` of a tank filled by
+    an input of 4 with ``c = 0.1``: the start from the oldest input's steady state is
+    then forgotten to ``exp(-2)`` or better).
+    """
+    if input_tanks is None:
+        return None
+    bad = ValueError("`input_tanks` must be None or a non-empty sequence of pairs "
+                     f"(tau_1 in samples > 0, c >= 0); got {input_tanks!r}.")
+    if isinstance(input_tanks, str | bytes) or not hasattr(input_tanks, "__len__") \
+            or len(input_tanks) == 0:
+        raise bad
+    pairs = []
+    for pair in input_tanks:
+        if isinstance(pair, str | bytes) or not hasattr(pair, "__len__") or len(pair) != 2:
+            raise bad
+        tau = check_finite_positive("input_tanks tau_1", pair[0])
+        c = pair[1]
+        if isinstance(c, bool) or not isinstance(c, numbers.Real) or not np.isfinite(c) \
+                or c < 0:
+            raise ValueError(f"`input_tanks` offset c must be a finite number >= 0; got "
+                             f"{c!r}.")
+        pairs.append((float(tau), float(c)))
+    if tank_length is None:
+        length = math.ceil(8.0 * max(t for t, _ in pairs))
+        if length > MAX_LAG:
+            raise ValueError(f"the default `tank_length` = ceil(8 * max(tau_1)) must be at "
+                             f"most {MAX_LAG} samples; got {length} (give `tank_length` or "
+                             "shorter time constants).")
+    else:
+        length = check_int("tank_length", tank_length, minimum=2, maximum=MAX_LAG)
+    return tuple(pairs), length
+
+
+def tank_coefficients(tanks):
+    """``(b, c)`` of the tank filters: outflow coefficients and offsets, one per tank.
+
+    Parameters
+    ----------
+    tanks : (tuple of (float, float), int)
+        Checked ``(((tau_1, c), ...), window length)``.
+
+    Returns
+    -------
+    b, c : ndarray, shape (n_tanks,)
+        ``b = sqrt(2 (1 + c) / tau_1)``: the time constant ``2 (q + c) / b**2`` is
+        ``tau_1`` samples at ``q = 1``.
+    """
+    pairs = np.asarray(tanks[0], dtype=float).reshape(-1, 2)
+    c = pairs[:, 1].copy()
+    return np.sqrt(2.0 * (1.0 + c) / pairs[:, 0]), c
+
+
+def tank_step(z, u, b, c):
+    """One sample of the tank filters: ``z + (u + c) - b sqrt(max(z, 0))``.
+
+    The one expression every path (records, horizon, python-control state) evaluates,
+    so that they agree to the last bit.
+
+    Parameters
+    ----------
+    z : float or ndarray
+        Contents before the sample.
+    u : float or ndarray
+        Input of the sample.
+    b, c : float or ndarray
+        :func:`tank_coefficients`.
+
+    Returns
+    -------
+    float or ndarray
+    """
+    return z + ((u + c) - b * np.sqrt(np.maximum(z, 0.0)))
+
+
+def tank_features(u, tanks, input_delay=0):
+    """Tank-filter regressors of every target index ``t`` (NaN where the window is short).
+
+    Column ``j``: the outflow ``q = b sqrt(z) - c`` of tank ``j`` after the ``L``
+    raw inputs ``u[t-nk-L], ..., u[t-1-nk]`` (oldest first), started at the steady
+    state ``z = ((u[t-nk-L] + c) / b)**2`` of the oldest (see the module docstring).
+
+    Parameters
+    ----------
+    u : ndarray, shape (n,)
+        Input record.
+    tanks : (tuple of (float, float), int)
+        Checked ``(((tau_1, c), ...), window length L)``.
+    input_delay : int, default=0
+        ``nk``.
+
+    Returns
+    -------
+    ndarray, shape (n, n_tanks)
+    """
+    b, c = tank_coefficients(tanks)
+    L = tanks[1]
+    n = u.size
+    out = np.full((n, b.size), np.nan)
+    first = input_delay + L  # smallest t whose window is all data
+    if first >= n:
+        return out
+    t = np.arange(first, n)
+    oldest = u[t - input_delay - L]
+    z = ((oldest[:, None] + c) / b) ** 2
+    for lag in range(L - 1, -1, -1):  # the oldest input first
+        z = tank_step(z, u[t - 1 - input_delay - lag][:, None], b, c)
+    out[first:] = b * np.sqrt(np.maximum(z, 0.0)) - c
+    return out
 
 
 def _check_filters(input_filters, filter_length=None):
@@ -134,20 +266,21 @@ def _check_lags(n_output_lags, n_input_lags, input_delay):
     return na, nb, nk
 
 
-def _check_history(n_input_lags, input_delay, input_blocks, filters=None):
+def _check_history(n_input_lags, input_delay, input_blocks, filters=None, tanks=None):
     """Raise unless the past inputs a prediction reads stay within :data:`MAX_LAG`."""
-    history = input_delay + _raw_span(n_input_lags, input_blocks, filters)
+    history = input_delay + _raw_span(n_input_lags, input_blocks, filters, tanks)
     if history > MAX_LAG:
         raise ValueError(
-            f"the input history `input_delay` + the larger of (`n_input_lags` + the "
-            f"lengths of `input_blocks`) and `filter_length` must be at most {MAX_LAG} "
+            f"the input history `input_delay` + the largest of (`n_input_lags` + the "
+            f"lengths of `input_blocks`), `filter_length` and `tank_length` must be at "
+            f"most {MAX_LAG} "
             f"samples (larger values cannot run in reasonable time or memory); got "
             f"{history}.")
     return history
 
 
 def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blocks=None,
-              input_filters=None, filter_length=None):
+              input_filters=None, filter_length=None, input_tanks=None, tank_length=None):
     """The NARX regressor matrix and targets of a record (a pure function).
 
     Parameters
@@ -167,10 +300,15 @@ def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blo
         (:func:`filter_weights`).
     filter_length : int, optional
         Length ``L`` of the filters' kernels (samples); default ``ceil(3 max tau)``.
+    input_tanks : sequence of (float, float), optional
+        Tank filters ``(tau_1, c)`` of ``u``, one column each after the filtered inputs
+        (:func:`tank_features`).
+    tank_length : int, optional
+        Window of the tank filters (samples); default ``ceil(8 max tau_1)``.
 
     Returns
     -------
-    X : ndarray, shape (n_samples - max_lag, na + nb [+ nB] [+ n_filters])
+    X : ndarray, shape (n_samples - max_lag, na + nb [+ nB] [+ n_filters] [+ n_tanks])
         Row ``i`` (target index ``t = max_lag + i``) holds
         ``[y[t-1], ..., y[t-na], u[t-1-nk], ..., u[t-nk-nb]]`` (then the block means and
         the filtered inputs); ``max_lag = max(na, nk + max(nb + nB L, filter_length))``.
@@ -200,15 +338,16 @@ def lag_embed(u, y, *, n_output_lags=2, n_input_lags=2, input_delay=0, input_blo
     na, nb, nk = _check_lags(n_output_lags, n_input_lags, input_delay)
     blocks = _check_blocks(input_blocks)
     filters = _check_filters(input_filters, filter_length)
-    _check_history(nb, nk, blocks, filters)
+    tanks = _check_tanks(input_tanks, tank_length)
+    _check_history(nb, nk, blocks, filters, tanks)
     u, y = _check_record(u, y)
-    m = _max_lag(na, nb, nk, blocks, filters)
+    m = _max_lag(na, nb, nk, blocks, filters, tanks)
     if y.size <= m:
         raise ValueError(f"the record must be longer than max_lag = {m} samples for these "
                          f"lags; got n_samples = {y.size}.")
     n = y.size
     cols = [y[m - lag:n - lag] for lag in range(1, na + 1)]
-    X = np.column_stack([*cols, input_features(u, nb, nk, blocks, filters)[m:]])
+    X = np.column_stack([*cols, input_features(u, nb, nk, blocks, filters, tanks)[m:]])
     return X, y[m:].copy()
 
 
@@ -232,7 +371,8 @@ def block_lengths(input_blocks):
     return tuple(int(length) for n, length in input_blocks for _ in range(int(n)))
 
 
-def input_features(u, n_input_lags, input_delay, input_blocks=None, filters=None):
+def input_features(u, n_input_lags, input_delay, input_blocks=None, filters=None,
+                   tanks=None):
     """Input regressors of every target index ``t`` (NaN where they do not exist).
 
     Columns ``i < nb``: ``u[t - 1 - input_delay - i]``. With ``input_blocks``, one more
@@ -242,6 +382,7 @@ def input_features(u, n_input_lags, input_delay, input_blocks=None, filters=None
     ``u[s - 1]``, ``s = t - input_delay - nb``), from a cumulative sum (no ``nB L``
     columns formed). With ``filters``, one more column per filter:
     ``sum_l W[l, j] u[t-1-input_delay-l]`` (:func:`filter_weights`), a convolution.
+    With ``tanks``, one more column per tank filter (:func:`tank_features`).
 
     Parameters
     ----------
@@ -253,10 +394,12 @@ def input_features(u, n_input_lags, input_delay, input_blocks=None, filters=None
         Checked blocks (see :func:`lag_embed`).
     filters : (tuple of float, int), optional
         Checked filters ``(time constants, kernel length)`` (``_check_filters``).
+    tanks : (tuple of (float, float), int), optional
+        Checked tank filters (``_check_tanks``).
 
     Returns
     -------
-    ndarray, shape (n, nb + n_blocks + n_filters)
+    ndarray, shape (n, nb + n_blocks + n_filters + n_tanks)
     """
     n = u.size
     lengths = block_lengths(input_blocks)
@@ -286,6 +429,8 @@ def input_features(u, n_input_lags, input_delay, input_blocks=None, filters=None
                 # conv[i] = sum_l W[l, j] u[i - l]; column t reads i = t - 1 - input_delay
                 conv = np.convolve(u, W[:, j])[:n]
                 U[first:, col + j] = conv[first - 1 - input_delay:n - 1 - input_delay]
+    if tanks:
+        U = np.column_stack([U, tank_features(u, tanks, input_delay)])
     return U
 
 

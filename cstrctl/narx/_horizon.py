@@ -1,6 +1,7 @@
 """The controller's horizon prediction of :class:`cstrctl.narx.NARXModel`: recursive
 predictions over ``N`` planned inputs and their analytic Jacobian (forward recursion
-through the predictions; block means and input filters folded into the input weights).
+through the predictions; block means and input filters folded into the input weights;
+tank filters run from the raw window, their sensitivities through their own recursion).
 
 An optimiser evaluates many plans from the same past, so the work is split in two:
 
@@ -21,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cstrctl.narx._embedding import block_matrix
-from cstrctl.narx._kernel import horizon_kernel
+from cstrctl.narx._embedding import _raw_span, block_matrix, tank_coefficients, tank_step
+from cstrctl.narx._kernel import horizon_kernel, tank_past_kernel
 
 __all__ = ["HorizonContext", "predict_horizon", "prepare_horizon"]
 
@@ -74,13 +75,18 @@ def prepare_horizon(model, y_past, u_past, n_future):
     if y_past.size < na:
         raise ValueError(f"`y_past` must have at least n_output_lags = {na} entries; "
                          f"got {y_past.size}.")
-    p = nb + nk  # nb: raw input lags (dense lags and the blocks' samples)
-    if u_past.size < p:
+    p = nb + nk  # nb: raw input lags of the linear features (dense lags, blocks, filters)
+    if u_past.size < cache["history"]:
         raise ValueError(f"`u_past` must have at least n_input_history_ = "
-                         f"{p} entries; got {u_past.size}.")
+                         f"{cache['history']} entries; got {u_past.size}.")
     N = int(n_future)
     if N < 1:
         raise ValueError(f"`u_future` must have at least one entry; got {N}.")
+    L = cache["tank_length"]
+    if L and N > nk + L - 1:
+        raise ValueError(f"the horizon N must be at most input_delay + tank_length - 1 = "
+                         f"{nk + L - 1} (each row's oldest tank input must be a past one); "
+                         f"got {N}.")
     maps = cache["maps"].get(N)
     if maps is None:
         maps = cache["maps"][N] = _index_maps(nb, nk, N)
@@ -94,7 +100,29 @@ def prepare_horizon(model, y_past, u_past, n_future):
     past = u_ext[past_idx] @ cache["Aul"]
     Z_past = past[:, :-1] + cache["a"]
     C_past = past[:, -1] + cache["c"]
-    return HorizonContext(cache, maps, y_past[-na:].copy(), Z_past, C_past)
+    S_tank = _tank_past(cache, u_past, N)
+    return HorizonContext(cache, maps, y_past[-na:].copy(), Z_past, C_past, S_tank)
+
+
+def _tank_past(cache, u_past, N):
+    """Tank contents of each row after its past inputs, ``(N, n_tanks)`` (compiled when
+    numba is installed; the numpy loop is the same arithmetic)."""
+    tb, tc, L, nk = cache["tb"], cache["tc"], cache["tank_length"], cache["nk"]
+    if not L:
+        return np.zeros((N, 0))
+    p = nk + L
+    u_ext = np.ascontiguousarray(u_past[-p:])
+    kernel = tank_past_kernel()
+    if kernel is not None:
+        return kernel(u_ext, p, nk, L, N, tb, tc)
+    rows = np.arange(N)
+    first = p - nk + rows - (L - 1)  # each row's oldest input
+    last = np.minimum(p, p - nk + rows + 1)  # one past its newest past input
+    z = ((u_ext[first][:, None] + tc) / tb) ** 2
+    for idx in range(int(first.min()), p):
+        inside = ((first <= idx) & (idx < last))[:, None]
+        z = np.where(inside, tank_step(z, u_ext[idx], tb, tc), z)
+    return z
 
 
 class HorizonContext:
@@ -115,6 +143,9 @@ class HorizonContext:
         The past inputs' part of the hidden pre-activations (biases included).
     C_past : ndarray, shape (N,)
         The past inputs' part of the linear term (output offset included).
+    S_tank : ndarray, shape (N, n_tanks)
+        The tank filters' contents of each row after its past inputs (no columns
+        without ``input_tanks``).
 
     Attributes
     ----------
@@ -122,14 +153,15 @@ class HorizonContext:
         Horizon ``N`` of the predictions.
     """
 
-    __slots__ = ("C_past", "Z_past", "_cache", "_maps", "n_future", "y_start")
+    __slots__ = ("C_past", "S_tank", "Z_past", "_cache", "_maps", "n_future", "y_start")
 
-    def __init__(self, cache, maps, y_start, Z_past, C_past):
+    def __init__(self, cache, maps, y_start, Z_past, C_past, S_tank):
         self._cache = cache
         self._maps = maps
         self.y_start = y_start
         self.Z_past = Z_past
         self.C_past = C_past
+        self.S_tank = S_tank
         self.n_future = Z_past.shape[0]
 
     def predict(self, u_future):
@@ -172,14 +204,19 @@ class HorizonContext:
         Returns
         -------
         tuple
-            ``(y_start, Z_past, C_past, Ay, Au, ly, lu, v, input_delay, K, logistic)``:
-            the start, the past's part, the weights on the output lags and the raw input
-            lags (hidden, then linear), the output weights, the delay, the number of
-            input lags a planned input can reach and whether the activation is logistic.
+            ``(y_start, Z_past, C_past, Ay, Au, ly, lu, v, input_delay, K, logistic,
+            S_tank, tb, tc, At, lt)``: the start, the past's part, the weights on the
+            output lags and the raw input lags (hidden, then linear), the output
+            weights, the delay, the number of input lags a planned input can reach,
+            whether the activation is logistic, and the tank filters: each row's
+            contents after its past inputs, their coefficients ``b``, ``c``
+            (:func:`cstrctl.narx._embedding.tank_coefficients`) and the weights on
+            their outflows (hidden, then linear; empty without ``input_tanks``).
         """
         c = self._cache
         return (self.y_start, self.Z_past, self.C_past, c["Ay"], c["Au"], c["ly"], c["lu"],
-                c["v"], c["nk"], self._maps[1].shape[1], c["logistic"])
+                c["v"], c["nk"], self._maps[1].shape[1], c["logistic"], self.S_tank,
+                c["tb"], c["tc"], c["At"], c["lt"])
 
     def _predict_numpy(self, u_future):
         """:meth:`predict` in numpy (without numba; the reference of the compiled kernel)."""
@@ -193,8 +230,9 @@ class HorizonContext:
         uf_ext[0] = 0.0
         uf_ext[1:] = u_future
         U_fut = uf_ext[fut_idx]
-        Zu = self.Z_past + U_fut @ Au[:K]
-        Cu = self.C_past + U_fut @ lu[:K]
+        Q, dQ = self._tanks_numpy(u_future)
+        Zu = self.Z_past + U_fut @ Au[:K] + Q @ c["At"]
+        Cu = self.C_past + U_fut @ lu[:K] + Q @ c["lt"]
         ybuf = np.empty(na + N)  # y(k+1+i) = ybuf[na + i]
         ybuf[:na] = self.y_start
         H = np.empty((N, v.size))
@@ -213,10 +251,35 @@ class HorizonContext:
         Gu = np.zeros((N, K + 1))  # (N, K) d f_i / d u-lags, and a zero column
         Gu[:, 1:] = Vd @ Au[:K].T + lu[:K]
         B = Gu[np.arange(N)[:, None], jac_idx]  # B[i, j] = d f_i / d u_future[j], direct
+        # through the tank outflows: (d f_i / d q_i) @ (d q_i / d u_future)
+        B += np.einsum("it,itj->ij", Vd @ c["At"].T + c["lt"], dQ)
         D = np.zeros((na + N, N))  # d ybuf / d u_future
         for i in range(N):
             D[na + i] = Gy[i] @ D[i:na + i][::-1] + B[i]
         return ybuf[na:].copy(), D[na:].copy()
+
+    def _tanks_numpy(self, u_future):
+        """Each row's tank outflows ``(N, n_tanks)`` and their derivatives ``(N, n_tanks,
+        N)`` w.r.t. the planned inputs (the recursion of :mod:`cstrctl.narx._kernel`)."""
+        c = self._cache
+        tb, tc, nk = c["tb"], c["tc"], c["nk"]
+        N, nt = self.n_future, tb.size
+        Q = np.zeros((N, nt))
+        dQ = np.zeros((N, nt, N))
+        for i in range(N):
+            z = self.S_tank[i].copy()
+            dz = np.zeros((nt, N))
+            for j in range(i - nk + 1):  # the row's planned inputs
+                pos = z > 0.0
+                g = np.where(pos, 1.0 - tb / (2.0 * np.sqrt(np.where(pos, z, 1.0))), 1.0)
+                dz[:, :j] *= g[:, None]
+                dz[:, j] = 1.0
+                z = tank_step(z, u_future[j], tb, tc)
+            r = np.sqrt(np.maximum(z, 0.0))
+            Q[i] = tb * r - tc
+            pos = z > 0.0
+            dQ[i] = np.where(pos, tb / (2.0 * np.where(pos, r, 1.0)), 0.0)[:, None] * dz
+        return Q, dQ
 
 
 def _index_maps(nb, nk, N):
@@ -245,13 +308,19 @@ def _build_cache(model):
     net = model._fitted_net()
     na, nb, nk = model.n_output_lags, model.n_input_lags, model.input_delay
     A, a, v, c, lin = net.unscaled_weights()
-    # weights on the raw input lags u(t-1-nk-l): block means folded in
-    T = block_matrix(nb, model._blocks(), model._filters())
-    Au, lu = T @ A[na:], T @ lin[na:]
+    blocks, filters, tanks = model._blocks(), model._filters(), model._tanks()
+    # weights on the raw input lags u(t-1-nk-l): block means and filters folded in
+    T = block_matrix(nb, blocks, filters)
+    n_lin = na + T.shape[1]  # the tank outflows are the last columns
+    Au, lu = T @ A[na:n_lin], T @ lin[na:n_lin]
+    tb, tc = tank_coefficients(tanks) if tanks else (np.zeros(0), np.zeros(0))
     cache = {"regressor": model.regressor_, "na": na, "nb": T.shape[0], "nk": nk,
              "Ay": A[:na].copy(), "Au": Au, "a": a, "v": v, "c": c, "ly": lin[:na].copy(),
              "lu": lu, "Aul": np.column_stack([Au, lu]),
              "logistic": net.activation == "logistic",
+             "history": nk + _raw_span(nb, blocks, filters, tanks),
+             "tank_length": tanks[1] if tanks else 0, "tb": tb, "tc": tc,
+             "At": np.ascontiguousarray(A[n_lin:]), "lt": lin[n_lin:].copy(),
              "maps": {}}
     model.__dict__["_horizon_cache"] = cache
     return cache

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from cstrctl._validate import as_float_array
-from cstrctl.narx._embedding import block_matrix
+from cstrctl.narx._embedding import block_matrix, tank_features
 
 __all__ = ["iosystem_state", "state_names", "to_iosystem"]
 
@@ -104,7 +104,7 @@ def to_iosystem(model, name=None):
 
     where ``f`` forms the regressors ``u(k-1-nk-i)`` (``i < nb``) and, with
     ``input_blocks``, the means of ``u`` over each block from the input part of the
-    state. Started with :func:`iosystem_state` from ``y[:m]`` and ``u[:m]``
+    state (with ``input_tanks``, the tank filters run over their window of it). Started with :func:`iosystem_state` from ``y[:m]`` and ``u[:m]``
     (``m = max_lag_``) and driven by ``u[m:]``, its outputs are
     ``NARXModel.simulate(u, y[:m])[m:]``, the same arithmetic to the last bits (a
     matrix-vector product may be summed in another order than simulate's matrix
@@ -119,12 +119,17 @@ def to_iosystem(model, name=None):
     H = model.n_input_history_
     T = block_matrix(nb, blocks, model._filters())  # raw lags u(k-1-nk-l) -> regressors
     n_raw = T.shape[0]
+    tanks = model._tanks()
     Ay, Au, ly, lu = A[:na], A[na:], lin[:na], lin[na:]
     tanh = net.activation == "tanh"
 
     def predict(x):
         ylags = x[:na]
         U = x[na + nk:na + nk + n_raw] @ T
+        if tanks:
+            # the tank filters over their window, oldest input first (as tank_features)
+            window = np.append(x[na + nk:na + nk + tanks[1]][::-1], 0.0)
+            U = np.concatenate([U, tank_features(window, tanks)[-1]])
         # the same products in the same order as NARXModel.simulate
         z = ylags @ Ay + (U @ Au + a)
         hid = np.tanh(z) if tanh else 0.5 * (1.0 + np.tanh(0.5 * z))

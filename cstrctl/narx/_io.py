@@ -98,6 +98,8 @@ def load_model(model_class, path):
             model.input_blocks = model._blocks()
         if model.input_filters is not None:
             model.input_filters = tuple(model.input_filters)
+        if model.input_tanks is not None:
+            model.input_tanks = tuple(tuple(pair) for pair in model.input_tanks)
         _, nb, nk = model._check_params()
         n_in, n_h = model._n_inputs(), model.hidden_layer_size
         theta = np.asarray(arrays["theta"], dtype=float)
@@ -119,7 +121,8 @@ def load_model(model_class, path):
         if not np.isclose(dt, data_dt * model.sample_time_multiple, rtol=1e-9, atol=0):
             raise ValueError(f"`dt_` must be sample_time_multiple * data_dt_ = "
                              f"{data_dt * model.sample_time_multiple}; got {dt}")
-        max_lag = _max_lag(model.n_output_lags, nb, nk, model._blocks(), model._filters())
+        max_lag = _max_lag(model.n_output_lags, nb, nk, model._blocks(), model._filters(),
+                           model._tanks())
         if meta["max_lag_"] != max_lag:
             raise ValueError(f"`max_lag_` must be {max_lag} for these lags; got "
                              f"{meta['max_lag_']!r}")
@@ -135,7 +138,8 @@ def load_model(model_class, path):
         model.dt_ = dt
         model.data_dt_ = data_dt
         model.max_lag_ = max_lag
-        model.n_input_history_ = nk + _raw_span(nb, model._blocks(), model._filters())
+        model.n_input_history_ = nk + _raw_span(nb, model._blocks(), model._filters(),
+                                                model._tanks())
         model.n_train_samples_ = int(meta["n_train_samples_"])
         model.optimize_result_ = None
     except (KeyError, TypeError, ValueError) as exc:

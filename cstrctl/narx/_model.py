@@ -29,6 +29,7 @@ from cstrctl.narx._embedding import (
     _check_blocks,
     _check_filters,
     _check_history,
+    _check_tanks,
     _check_lags,
     _decimate_segments,
     _max_lag,
@@ -159,6 +160,20 @@ class NARXModel(BaseEstimator):
         Length of the filters' kernels (samples, at most ``MAX_LAG``); default
         ``ceil(3 * max(input_filters))``. It is part of the input history; ignored
         without ``input_filters``.
+    input_tanks : sequence of (float, float), optional
+        Tank filters of ``u`` given to the network after the filtered inputs, one
+        regressor each: pairs ``(tau_1, c)``, the outflow ``q`` of a gravity-drained
+        tank fed by ``u + c`` whose time constant ``2 (q + c) / b**2`` (samples) is
+        ``tau_1`` at ``q = 1`` (:func:`cstrctl.narx._embedding.tank_features`); ``q = u``
+        at a steady input. E.g. ``((275.0, 0.1),)`` at 0.2 s is the mass balance of the
+        plant's level (``dh/dt = w1 + w2 - 0.2 sqrt(h)``: 55 s at ``w1 = 1``). A
+        nonlinear input memory whose time constant follows the level's, which no
+        linear filter can; each filter runs over the ``tank_length`` most recent
+        inputs from the steady state of the oldest.
+    tank_length : int, optional
+        Window of the tank filters (samples, 2 to ``MAX_LAG``); default
+        ``ceil(8 * max(tau_1))``. It is part of the input history; ignored without
+        ``input_tanks``.
     n_init : int, default=1
         Initialisations trained (``random_state``, ``random_state + 1``, ... for an int
         seed), at most 100; the one kept has the smallest free-run (simulation) NRMSE
@@ -178,6 +193,14 @@ class NARXModel(BaseEstimator):
         validation loss and the ``n_init`` choice are unweighted.
     focus_weight : float, default=100.0
         The weight of the rows inside ``focus_region`` (the others weigh 1), > 0.
+    output_floor : float, optional
+        The one-step LM leaves out the training rows whose newest output ``y(t)`` is
+        below it (weight 0; the initialisation, the validation loss and the ``n_init``
+        choice still see them). Why: near an empty tank a record's increments are up to
+        1000 times the control region's (``Cb`` falls by up to 10 mol/l in one 0.2-s
+        sample at ``h < 1``), so a few hundred such rows decide an LM fit of the
+        increments. Needs ``loss='one_step'`` (and no free-run early stopping), as
+        ``focus_region``.
     random_state : int, RandomState instance or None, default=None
         Seeds the initial weights.
 
@@ -221,8 +244,9 @@ class NARXModel(BaseEstimator):
                  max_nfev=200, multistep_max_nfev=100, tol=1e-8, early_stopping=False,
                  validation_fraction=0.25, n_iter_no_change=10, validation_metric="loss",
                  difference_inputs=False, predict_increment=False, solver="minpack",
-                 input_blocks=None, input_filters=None, filter_length=None, n_init=1,
-                 focus_region=None, focus_weight=100.0, random_state=None):
+                 input_blocks=None, input_filters=None, filter_length=None,
+                 input_tanks=None, tank_length=None, n_init=1, focus_region=None,
+                 focus_weight=100.0, output_floor=None, random_state=None):
         self.n_output_lags = n_output_lags
         self.n_input_lags = n_input_lags
         self.input_delay = input_delay
@@ -247,9 +271,12 @@ class NARXModel(BaseEstimator):
         self.input_blocks = input_blocks
         self.input_filters = input_filters
         self.filter_length = filter_length
+        self.input_tanks = input_tanks
+        self.tank_length = tank_length
         self.n_init = n_init
         self.focus_region = focus_region
         self.focus_weight = focus_weight
+        self.output_floor = output_floor
         self.random_state = random_state
 
     # ---------------------------------------------------------------- fitting
@@ -259,22 +286,32 @@ class NARXModel(BaseEstimator):
     def _filters(self):
         return _check_filters(self.input_filters, self.filter_length)
 
+    def _tanks(self):
+        return _check_tanks(self.input_tanks, self.tank_length)
+
     def _n_inputs(self):
-        """Network inputs: output lags, dense input lags, block means, filtered inputs."""
-        filters = self._filters()
+        """Network inputs: output lags, dense input lags, block means, filtered inputs,
+        tank outflows."""
+        filters, tanks = self._filters(), self._tanks()
         return (self.n_output_lags + self.n_input_lags + len(block_lengths(self._blocks()))
-                + (len(filters[0]) if filters else 0))
+                + (len(filters[0]) if filters else 0) + (len(tanks[0]) if tanks else 0))
+
+    def _input_features(self, u):
+        """Every input regressor of a record at the model's sample time."""
+        return input_features(u, self.n_input_lags, self.input_delay, self._blocks(),
+                              self._filters(), self._tanks())
 
     @property
     def n_initial_samples(self):
         """Samples (at the model's sample time) before the first prediction: ``max_lag_``
         from the parameters alone, before any fit."""
         return _max_lag(self.n_output_lags, self.n_input_lags, self.input_delay,
-                        self._blocks(), self._filters())
+                        self._blocks(), self._filters(), self._tanks())
 
     @property
     def n_network_inputs(self):
-        """Inputs of the network: output lags, input lags, block means, filtered inputs."""
+        """Inputs of the network: output lags, input lags, block means, filtered inputs,
+        tank outflows."""
         return self._n_inputs()
 
     def _focus(self):
@@ -300,15 +337,36 @@ class NARXModel(BaseEstimator):
                              f"validation_metric={self.validation_metric!r}.")
         return float(region[0]), float(region[1]), float(w)
 
+    def _output_floor(self):
+        """``output_floor`` checked (a finite number or None)."""
+        floor = self.output_floor
+        if floor is None:
+            return None
+        if isinstance(floor, bool) or not isinstance(floor, numbers.Real) \
+                or not np.isfinite(floor):
+            raise ValueError(f"`output_floor` must be None or a finite number; got "
+                             f"{floor!r}.")
+        if self.loss != "one_step" or (self.early_stopping
+                                       and self.validation_metric == "free_run"):
+            raise ValueError("`output_floor` weighs the one-step LM fit only: it needs "
+                             "loss='one_step' without free-run early stopping; got "
+                             f"loss={self.loss!r}.")
+        return float(floor)
+
     def _row_weights(self, u, y, rows_t):
         """Weights of the regressor rows predicting ``y[rows_t]`` (None: unweighted)."""
-        focus = self._focus()
-        if focus is None:
+        focus, floor = self._focus(), self._output_floor()
+        if focus is None and floor is None:
             return None
-        u_min, y_min, w = focus
-        newest_u = u[rows_t - 1 - self.input_delay]
-        inside = (newest_u >= u_min) & (y[rows_t - 1] >= y_min)
-        return np.where(inside, w, 1.0)
+        weights = np.ones(rows_t.size)
+        if focus is not None:
+            u_min, y_min, w = focus
+            newest_u = u[rows_t - 1 - self.input_delay]
+            inside = (newest_u >= u_min) & (y[rows_t - 1] >= y_min)
+            weights = np.where(inside, w, 1.0)
+        if floor is not None:
+            weights[y[rows_t - 1] < floor] = 0.0
+        return weights
 
     def _structure(self):
         """The fixed linear maps ``(transform, skip)`` of the regressor (or None)."""
@@ -348,10 +406,10 @@ class NARXModel(BaseEstimator):
         for name in ("difference_inputs", "predict_increment"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise TypeError(f"`{name}` must be a bool; got {getattr(self, name)!r}.")
-        filters = self._filters()
-        _check_history(nb, nk, self._blocks(), filters)
+        _check_history(nb, nk, self._blocks(), self._filters(), self._tanks())
         check_int("n_init", self.n_init, minimum=1, maximum=MAX_INIT)
         self._focus()
+        self._output_floor()
         self._make_regressor(early_stopping=self.early_stopping)._check_params()
         return na, nb, nk
 
@@ -396,8 +454,8 @@ class NARXModel(BaseEstimator):
         u, y, data_dt, seg_starts = _unpack_data(data, y, dt)
         m = self.sample_time_multiple
         u, y, seg = _decimate_segments(u, y, seg_starts, m)
-        blocks, filters = self._blocks(), self._filters()
-        max_lag = _max_lag(na, nb, nk, blocks, filters)
+        blocks, filters, tanks = self._blocks(), self._filters(), self._tanks()
+        max_lag = _max_lag(na, nb, nk, blocks, filters, tanks)
         n_val = round(self.validation_fraction * y.size) if self.early_stopping else 0
         n_tr = y.size - n_val
         multi = self.loss != "one_step"
@@ -413,7 +471,8 @@ class NARXModel(BaseEstimator):
                 + f"; got n_samples = {y.size} after resampling by {m}.")
         X, target = lag_embed(u, y, n_output_lags=na, n_input_lags=nb, input_delay=nk,
                               input_blocks=blocks, input_filters=self.input_filters,
-                              filter_length=self.filter_length)
+                              filter_length=self.filter_length,
+                              input_tanks=self.input_tanks, tank_length=self.tank_length)
         # rows whose lag window straddles a restart of the plant are dropped
         rows_t = np.arange(max_lag, y.size)
         keep = rows_t - seg[0][rows_t] >= max_lag
@@ -428,7 +487,7 @@ class NARXModel(BaseEstimator):
         self.dt_ = float(data_dt * m)
         self.data_dt_ = float(data_dt)
         self.max_lag_ = max_lag
-        self.n_input_history_ = nk + _raw_span(nb, blocks, filters)
+        self.n_input_history_ = nk + _raw_span(nb, blocks, filters, tanks)
         self.n_train_samples_ = int(n_tr)
         best = None
         scores = []
@@ -556,8 +615,7 @@ class NARXModel(BaseEstimator):
         yhat = y.copy()
         if y.size - m < k:
             return yhat
-        U = input_features(u, self.n_input_lags, self.input_delay, self._blocks(),
-                           self._filters())
+        U = self._input_features(u)
         starts = np.arange(m, y.size - k + 1)
         pred, _ = rollout(net, y, U, starts, k, self.n_output_lags)
         yhat[m + k - 1:] = pred[:, -1]
@@ -589,7 +647,7 @@ class NARXModel(BaseEstimator):
         yhat[:self.max_lag_] = y_init
         Ay, Au, ly = A[:na], A[na:], lin[:na]
         # the input part of the hidden pre-activation for every target t, in one product
-        U = input_features(u, nb, nk, self._blocks(), self._filters())
+        U = self._input_features(u)
         zu = np.full((n, a.size), np.nan)
         cu = np.full(n, np.nan)
         if n > self.max_lag_:

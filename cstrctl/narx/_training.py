@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from cstrctl.narx import _net
-from cstrctl.narx._embedding import input_features
 from cstrctl.narx._lm import levenberg_marquardt
 from cstrctl.narx._rollout import rollout
 
@@ -67,8 +66,7 @@ def fit_multistep(model, u, y, n_tr, max_lag, seg, h, max_nfev):
     """
     na = model.n_output_lags
     net0 = model._fitted_net()
-    U = input_features(u, model.n_input_lags, model.input_delay, model._blocks(),
-                       model._filters())
+    U = model._input_features(u)
     starts = _windows(model, 0, n_tr, max_lag, seg, h)
     if starts.size == 0:
         raise ValueError(f"too few samples: no window of horizon {h} fits in a "
