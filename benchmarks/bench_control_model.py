@@ -13,11 +13,12 @@ told), each model fitted once for all of them (issue 10 item 2, issue 14 item 5:
 of the gap is the estimate's). ``--scenarios`` adds ``near-peak`` or ``disturbance`` (its
 measurement noise, std 0.02 mol/l, is the preset's) and ``--tv`` prints TV(u) too.
 Recipes: ``control`` = the workflow's ``[models.control]`` (:data:`cstrctl.narx.CONTROL_PARAMS`),
-``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`, ``focus`` = :data:`cstrctl.narx.FOCUS_PARAMS`.
+``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`, ``focus`` = :data:`cstrctl.narx.FOCUS_PARAMS`,
+``tank`` = :data:`cstrctl.narx.TANK_PARAMS` (the tank-filter input memory).
 
 Run from the repository root (one row is one fit, 20-200 s on a loaded 2-core machine)::
 
-    nice python benchmarks/bench_control_model.py                        # everything
+    nice python benchmarks/bench_control_model.py              # control and tank recipes
     nice python benchmarks/bench_control_model.py --recipes filters --settings default \\
         --seeds 0 1 --hold-max 500
     nice python benchmarks/bench_control_model.py --recipes control --settings quick \\
@@ -37,12 +38,15 @@ import numpy as np
 from cstrctl import CSTR
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl._constants import SCENARIOS as ALL_SCENARIOS
-from cstrctl.narx import FILTER_PARAMS, FOCUS_PARAMS, NARXModel
+from cstrctl.narx import FILTER_PARAMS, FOCUS_PARAMS, TANK_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
 from cstrctl.workflow import RunConfig
 from cstrctl.workflow.stages import control_records, make_controllers, make_record, make_scenarios
 
 SCENARIOS = ("steps", "matlab-demo")
+
+#: The presets a recipe names besides ``control`` (the run's own).
+RECIPES = {"filters": FILTER_PARAMS, "focus": FOCUS_PARAMS, "tank": TANK_PARAMS}
 
 
 def recipe_params(config, recipe):
@@ -50,7 +54,7 @@ def recipe_params(config, recipe):
     if recipe == "control":
         return dict(config.models.control.params)
     # the run's seed of the control model's initial weights (the presets have none)
-    return {**(FILTER_PARAMS if recipe == "filters" else FOCUS_PARAMS),
+    return {**RECIPES[recipe],
             "random_state": config.models.control.params.get("random_state", 0)}
 
 
@@ -85,8 +89,8 @@ def run_row(config, recipe, plant, ideal, overrides=None, estimates=("kalman",),
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--recipes", nargs="+", default=["control", "filters", "focus"],
-                        choices=["control", "filters", "focus"])
+    parser.add_argument("--recipes", nargs="+", default=["control", "tank"],
+                        choices=["control", *RECIPES])
     parser.add_argument("--settings", nargs="+", default=["default", "quick"],
                         choices=["default", "quick"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])

@@ -13,7 +13,8 @@ control = pytest.importorskip("control")
 
 #: Small structures of every family: the paper's, an input delay, input blocks (one group
 #: and groups that lengthen), a coarser sample time, the other activation, the increment
-#: output and differenced inputs (the network's fixed linear maps), low-pass input filters.
+#: output and differenced inputs (the network's fixed linear maps), low-pass input filters,
+#: tank filters (a nonlinear input memory).
 STRUCTURES = {
     "paper": {"n_output_lags": 2, "n_input_lags": 2},
     "delay": {"n_output_lags": 2, "n_input_lags": 3, "input_delay": 2},
@@ -26,6 +27,8 @@ STRUCTURES = {
     "differences": {"n_output_lags": 2, "n_input_lags": 2, "difference_inputs": True},
     "filters": {"n_output_lags": 1, "n_input_lags": 2, "input_filters": (4.0, 12.0),
                 "filter_length": 40, "predict_increment": True},
+    "tanks": {"n_output_lags": 1, "n_input_lags": 1, "input_tanks": ((6.0, 1.5), (15.0, 2.0)),
+              "tank_length": 40, "predict_increment": True},
 }
 
 

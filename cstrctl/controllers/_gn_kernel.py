@@ -54,8 +54,8 @@ def _jacobian(dy, Nu, N1, sqrt_rho, jac):
             jac[n + a, b] = sqrt_rho * (1.0 if a == b else (-1.0 if b == a - 1 else 0.0))
 
 
-def _predict(v, y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logistic, S_tank, tb, tc, At, lt, bias,
-             N2):
+def _predict(v, y_start, Z_past, C_past, Ay, Au, ly, lu, w, nk, K, logistic, S_tank, tb, tc,
+             At, lt, bias, N2):
     u_full = np.empty(N2)
     for i in range(N2):
         u_full[i] = v[min(i, v.size - 1)]

@@ -104,8 +104,9 @@ def to_iosystem(model, name=None):
 
     where ``f`` forms the regressors ``u(k-1-nk-i)`` (``i < nb``) and, with
     ``input_blocks``, the means of ``u`` over each block from the input part of the
-    state (with ``input_tanks``, the tank filters run over their window of it). Started with :func:`iosystem_state` from ``y[:m]`` and ``u[:m]``
-    (``m = max_lag_``) and driven by ``u[m:]``, its outputs are
+    state (with ``input_tanks``, the tank filters run over their window of it).
+    Started with :func:`iosystem_state` from ``y[:m]`` and ``u[:m]`` (``m = max_lag_``)
+    and driven by ``u[m:]``, its outputs are
     ``NARXModel.simulate(u, y[:m])[m:]``, the same arithmetic to the last bits (a
     matrix-vector product may be summed in another order than simulate's matrix
     product; ``tests/test_narx_interop.py`` checks 1e-12 relative).

@@ -29,8 +29,8 @@ from cstrctl.narx._embedding import (
     _check_blocks,
     _check_filters,
     _check_history,
-    _check_tanks,
     _check_lags,
+    _check_tanks,
     _decimate_segments,
     _max_lag,
     _raw_span,
@@ -641,7 +641,7 @@ class NARXModel(BaseEstimator):
         y_init = as_float_array("y_init", np.ravel(y_init), shape=(self.max_lag_,))
         A, a, v, c, lin = net.unscaled_weights()
         act = net.activation
-        na, nb, nk = self.n_output_lags, self.n_input_lags, self.input_delay
+        na = self.n_output_lags
         n = u.size
         yhat = np.empty(max(n, self.max_lag_))
         yhat[:self.max_lag_] = y_init

@@ -9,6 +9,8 @@
 - :data:`FILTER_PARAMS`: an alternative control model at 0.2 s whose input memory is a
   bank of low-pass filters of ``u`` (it simulates better, see its comment; not the
   default).
+- :data:`TANK_PARAMS`: a control model at 0.2 s whose input memory is a tank filter, the
+  level's own mass balance (see its comment).
 
 What they give on the 2000-sample seed-1 test record is printed by
 ``python benchmarks/bench_narx.py``: the paper's structure predicts one step well but
@@ -23,7 +25,7 @@ from cstrctl.data import IdentificationConfig, concatenate_records, generate_ide
 from cstrctl.narx._model import NARXModel
 
 __all__ = ["BEST_DATA", "BEST_PARAMS", "CONTROL_DATA", "CONTROL_PARAMS", "FILTER_PARAMS",
-           "FOCUS_PARAMS", "PAPER_PARAMS",
+           "FOCUS_PARAMS", "PAPER_PARAMS", "TANK_PARAMS",
            "fit_best_model", "fit_control_model", "fit_paper_model"]
 
 
@@ -146,6 +148,33 @@ FOCUS_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
                 "filter_length": 2000, "hidden_layer_size": 10, "activation": "tanh",
                 "predict_increment": True, "loss": "one_step", "max_nfev": 200,
                 "solver": "normal", "focus_region": (0.4, 18.5), "focus_weight": 100.0}
+
+#: Control model with a tank filter (issue 10): 1 output lag, 1 input lag and the outflow
+#: of one tank filter of ``u`` (:func:`cstrctl.narx._embedding.tank_features`; ``tau_1 =
+#: 275`` samples = 55 s at ``u = 1``, offset ``c = 0.1``) over a 600-s window, 3-10-1
+#: tanh predicting the increment, one-step LM (200 evaluations) weighted 100:1 to the rows
+#: with ``u >= 0.4`` and ``Cb >= 18.5`` (``focus_region``, see :data:`FOCUS_PARAMS`),
+#: the rows with ``Cb < 15`` left out (``output_floor``: near an empty tank one sample's
+#: increment reaches 10 mol/l). Why: the slow level ``h`` is the state the NARX must
+#: carry; the linear memories (block means, :data:`FILTER_PARAMS`) give it a time constant
+#: fixed in advance, while the level's runs from ~5 s (empty) to ~200 s (``w1 = 4``), so
+#: after a hold at small ``u`` they misjudge it and the model predicts the rise after a
+#: step 2-5 times too fast. The tank filter is the level's own equation, ``dh/dt = w1 +
+#: w2 - 0.2 sqrt(h)`` (Torricelli's outflow of a gravity-drained tank), with ``w2`` and
+#: the outflow coefficient of the plant's nominal parameters: prior knowledge of the
+#: plant's structure, as a grey-box NARX may use; the network still learns the
+#: concentration's dynamics and the level's effect on them from the data, and the model
+#: predicts from the measured ``Cb`` and the input alone (the level is not measured).
+#: With ``(Cb, u, q)`` the network sees the plant's whole state, so one lag of each
+#: suffices. The filter starts each 600-s window at the steady state of its oldest input;
+#: an error there decays with the level's time constant (``exp(-3)`` or better at
+#: ``w1 <= 2``). Measured: ``benchmarks/bench_control_model.py --recipes tank`` (the
+#: seed table of issue 10 in the notes of the change).
+TANK_PARAMS = {"n_output_lags": 1, "n_input_lags": 1, "input_delay": 0,
+               "input_tanks": ((275.0, 0.1),), "tank_length": 3000,
+               "hidden_layer_size": 10, "activation": "tanh", "predict_increment": True,
+               "loss": "one_step", "max_nfev": 200, "solver": "normal",
+               "focus_region": (0.4, 18.5), "focus_weight": 100.0, "output_floor": 15.0}
 
 #: Training records of :func:`fit_control_model` (each passed to ``IdentificationConfig``,
 #: concatenated as separate segments): MATLAB's 8000 samples (holds 5-20 s) and 50000
