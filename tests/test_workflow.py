@@ -516,13 +516,16 @@ _NARX_CHANGES = {
     "predict_increment": (True, False), "solver": ("normal", "minpack"),
     "input_blocks": ([10, 20], [[5, 10], [5, 40]]), "random_state": (3, 4),
     "input_filters": ([50.0], [20.0, 50.0]), "filter_length": (150, 160), "n_init": (2, 3),
-    "focus_region": ([0.4, 18.5], [0.5, 19.0]), "focus_weight": (50.0, 60.0)}
+    "focus_region": ([0.4, 18.5], [0.5, 19.0]), "focus_weight": (50.0, 60.0),
+    "input_tanks": ([[20.0, 0.1]], [[10.0, 0.1], [20.0, 0.1]]), "tank_length": (150, 160),
+    "output_floor": (15.0, 16.0)}
 #: Other sections a case needs to stay valid.
 _EXTRA = {"models.control.sample_time_multiple": {"models": {"nnmpc": "paper"}},
           # input filters need one-step training until _training forms them
           "models.control.input_filters": {"models": {"control": {"loss": "one_step"}}},
           # the focus weights the one-step fit only
-          "models.control.focus_region": {"models": {"control": {"loss": "one_step"}}}}
+          "models.control.focus_region": {"models": {"control": {"loss": "one_step"}}},
+          "models.control.output_floor": {"models": {"control": {"loss": "one_step"}}}}
 #: Small runs: one scenario, one hidden size (unless the case changes them).
 _SMALL = {"scenarios": {"names": ["steps"]}, "sweep": {"hidden_sizes": [3]}}
 
