@@ -168,8 +168,14 @@ FOCUS_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
 #: With ``(Cb, u, q)`` the network sees the plant's whole state, so one lag of each
 #: suffices. The filter starts each 600-s window at the steady state of its oldest input;
 #: an error there decays with the level's time constant (``exp(-3)`` or better at
-#: ``w1 <= 2``). Measured: ``benchmarks/bench_control_model.py --recipes tank`` (the
-#: seed table of issue 10 in the notes of the change).
+#: ``w1 <= 2``). Measured (``benchmarks/bench_control_model.py --recipes tank``; data
+#: seeds 0-4, seed-1 test record): default setting, free runs 0.015-0.028 (seed 1:
+#: 0.104), 7-step errors below persistence's / 14, NNMPC within 2 % of the ideal NMPC on
+#: ``steps`` for all five seeds, but -20 % to +40 % on ``matlab-demo`` (its setpoints above
+#: the peak: the model's steady-state map at ``u -> 0``, never visited by the training
+#: records, decides the peak guard); ``--quick``, free runs 0.08-1.4 (its 3000-sample
+#: identification record is shorter than the window). NOT the default: it misses issue
+#: 10 item 2 on ``matlab-demo`` and in ``--quick``.
 TANK_PARAMS = {"n_output_lags": 1, "n_input_lags": 1, "input_delay": 0,
                "input_tanks": ((275.0, 0.1),), "tank_length": 3000,
                "hidden_layer_size": 10, "activation": "tanh", "predict_increment": True,
