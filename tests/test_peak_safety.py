@@ -74,6 +74,19 @@ def test_the_plant_guard_peak_is_the_plant_peak(mismatch):
         assert guard.steady_state(w) == pytest.approx(true.steady_states(w)[0].Cb, abs=2e-3)
 
 
+@pytest.mark.parametrize("u_peak", [0.9, 1.4, 2.0])
+@pytest.mark.parametrize("u_start", [0.5, 1.0, 1.9])
+def test_the_guarded_peak_is_the_one_of_the_operating_branch(u_peak, u_start):
+    # a map with a larger, spurious maximum at u = 0 (as a NARX model's far outside its
+    # data) and a dip before the branch: the peak climbed to from the operating input
+    u = np.linspace(0.0, 4.0, 41)
+    y = 21.0 - (u - u_peak) ** 2
+    y[0], y[1] = 30.0, 5.0
+    guard = PeakGuard(u, y, 0.05, u_start=u_start)
+    assert guard.u_peak == pytest.approx(u_peak) and guard.y_peak == pytest.approx(21.0)
+    assert PeakGuard(u, y, 0.05).u_peak == 0.0     # the global maximum, by default
+
+
 @pytest.mark.parametrize("offset", [-2.0, -0.3, 0.0, 0.4])
 def test_guard_limits_only_setpoints_above_the_estimated_maximum(offset):
     u = np.linspace(0.0, 4.0, 41)

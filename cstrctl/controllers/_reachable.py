@@ -25,12 +25,17 @@ import numpy as np
 
 from cstrctl.plant import SteadyStateMap
 
-__all__ = ["EVIDENCE_ERROR", "EVIDENCE_WINDOW", "INPUT_LAG_TIME", "MODEL_OFFSET_TIME",
-           "PEAK_INPUT_BAND", "PLANT_OFFSET_TIME", "ParallelPlantOffset", "PeakEvidence",
-           "PeakGuard", "ReachabilityWarning", "model_steady_state_map", "plant_peak_guard"]
+__all__ = ["EVIDENCE_ERROR", "EVIDENCE_WINDOW", "INPUT_LAG_TIME", "MODEL_MAP_START",
+           "MODEL_OFFSET_TIME", "PEAK_INPUT_BAND", "PLANT_OFFSET_TIME", "ParallelPlantOffset",
+           "PeakEvidence", "PeakGuard", "ReachabilityWarning", "model_steady_state_map",
+           "plant_peak_guard"]
 
 #: Inputs of the NARX model's steady-state map: 0 to 4 l/s in steps of 0.1.
 MODEL_MAP_POINTS = 41
+
+#: The nominal operating point ``(w1, Cb)`` (l/s, mol/l) whose branch of the NARX model's
+#: map the NNMPC guards (the plant's steady state at ``w1 = 1`` is 21.48).
+MODEL_MAP_START = (1.0, 21.5)
 
 #: Time constants (s) of the filters of the offset estimates: none on the NNMPC's
 #: disturbance estimate (already filtered by its Kalman gain); the nominal plant
@@ -84,6 +89,11 @@ class PeakGuard:
     offset_time : float, default=0.0
         Time constant (s) of the first-order filter of the offset estimates (0: none);
         the filter starts at the first estimate of a run.
+    u_start : float, optional
+        The operating input whose branch is guarded: the peak is the local maximum the
+        map climbs to from the grid point nearest it (a NARX model's map can have a
+        spurious maximum far outside its data: the control model's has one at
+        ``u = 0``). By default the map's largest output.
 
     Attributes
     ----------
@@ -97,12 +107,13 @@ class PeakGuard:
         Steps whose setpoint was limited since the last :meth:`reset`.
     """
 
-    def __init__(self, u_grid, y_grid, margin, *, dt=0.2, offset_time=0.0):
+    def __init__(self, u_grid, y_grid, margin, *, dt=0.2, offset_time=0.0, u_start=None):
         self.alpha = 1.0 if offset_time <= 0.0 else 1.0 - float(np.exp(-dt / offset_time))
         self.offset = float("nan")
         self.u_grid = np.asarray(u_grid, dtype=float)
         self.y_grid = np.asarray(y_grid, dtype=float)
-        i = int(np.argmax(self.y_grid))
+        i = _branch_peak(self.y_grid, None if u_start is None
+                         else int(np.argmin(np.abs(self.u_grid - u_start))))
         self.u_peak = float(self.u_grid[i])
         self.y_peak = float(self.y_grid[i])
         self.margin = float(margin)
@@ -147,7 +158,7 @@ class PeakGuard:
         margin : float
             Distance kept below the estimated reachable maximum (mol/l).
         **kwargs
-            ``dt`` and ``offset_time`` of :class:`PeakGuard`.
+            ``dt``, ``offset_time`` and ``u_start`` of :class:`PeakGuard`.
 
         Returns
         -------
@@ -230,6 +241,19 @@ class PeakGuard:
                           f"{float(offset):+.3g}, margin {self.margin:g}): limited to it",
                           ReachabilityWarning, stacklevel=5)
         return np.minimum(r, self.limit), self.u_peak
+
+
+def _branch_peak(y, start):
+    """Index of the local maximum of `y` reached by climbing from index `start` (of the
+    global maximum when `start` is None)."""
+    if start is None:
+        return int(np.argmax(y))
+    i = start
+    while True:
+        up = [j for j in (i - 1, i + 1) if 0 <= j < y.size and y[j] > y[i]]
+        if not up:
+            return i
+        i = max(up, key=lambda j: y[j])
 
 
 class PeakEvidence:

@@ -21,6 +21,7 @@ from cstrctl.controllers._gn_kernel import STATUS_MESSAGES, gauss_newton_kernel
 from cstrctl.controllers._history import push
 from cstrctl.controllers._reachable import (
     INPUT_LAG_TIME,
+    MODEL_MAP_START,
     MODEL_OFFSET_TIME,
     PEAK_INPUT_BAND,
     PeakGuard,
@@ -242,11 +243,13 @@ class NNMPC(PredictiveController):
         self._estimator = bias_estimator(config.bias_correction, model, self._na, gains)
         self._guard = None
         if config.peak_margin is not None:
-            # the model's own steady-state map (from the nominal operating point 21.5);
-            # none for a model without two stable steady states on the input range
-            self._guard = PeakGuard.from_model(model, config.u_min, config.u_max, 21.5,
-                                               config.peak_margin, dt=config.dt,
-                                               offset_time=MODEL_OFFSET_TIME)
+            # the model's own steady-state map, its peak on the branch of the nominal
+            # operating point; none for a model without two stable steady states on the
+            # input range
+            self._guard = PeakGuard.from_model(model, config.u_min, config.u_max,
+                                               MODEL_MAP_START[1], config.peak_margin,
+                                               dt=config.dt, offset_time=MODEL_OFFSET_TIME,
+                                               u_start=MODEL_MAP_START[0])
         self._lag = 1.0 - float(np.exp(-config.dt / INPUT_LAG_TIME))
         self._u_lagged = None
         if config.method == "gauss-newton" and hasattr(model, "prepare_horizon"):
