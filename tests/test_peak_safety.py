@@ -262,8 +262,8 @@ def _label(m):
 #: bound; the offsets are those of the control model fitted by ``control_model``.
 _NNMPC_LOW_PEAK = "true peak below the model's: held on the falling branch, then capped at 1.9"
 _NNMPC_PEAK_MISSES = {
-    _label({"Cb1": 0.9}): f"{_NNMPC_LOW_PEAK}: offset 0.124 at 19.07",
-    _label({"Cb1": 0.85}): f"{_NNMPC_LOW_PEAK}: offset 0.248 at 17.82",
+    _label({"Cb1": 0.9}): f"{_NNMPC_LOW_PEAK}: offset 0.127 at 19.07",
+    _label({"Cb1": 0.85}): f"{_NNMPC_LOW_PEAK}: offset 0.249 at 17.82",
 }
 
 
@@ -366,8 +366,8 @@ def test_the_ideal_nmpc_is_not_trapped_either(mismatch):
 #: the last combined member are never limited but end 0.03 off 20.0 after the step
 #: down from a raised peak (item 3, not the guard).
 _NNMPC_MISSES = {
-    _label(FAMILY[4]): f"{_NNMPC_LOW_PEAK}: offset 0.214 at 16.57",
-    _label(FAMILY[10]): f"{_NNMPC_LOW_PEAK}: offset 1.015 at 16.27 (true peak input 1.04)",
+    _label(FAMILY[4]): f"{_NNMPC_LOW_PEAK}: offset 0.219 at 16.57",
+    _label(FAMILY[10]): f"{_NNMPC_LOW_PEAK}: offset 1.016 at 16.27 (true peak input 1.04)",
     _label(FAMILY[7]): "not limited; 0.028 off 20.0 after the step down from 26.56",
     _label(FAMILY[13]): "not limited; 0.030 off 20.0 after the step down from 26.89",
 }
@@ -391,3 +391,19 @@ def test_the_nnmpc_is_never_pinned_at_a_reachable_setpoint(control_model, mismat
     m = _run(NNMPC(control_model), mismatch).metrics()
     assert m.n_saturated_reachable == 0, [(s.setpoint, s.offset) for s in m.segments]
     assert m.n_failed == 0
+
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mismatch", [{"k1": 1.1, "Cb1": 0.95, "w2": 0.9}, {"Cb1": 0.9},
+                                      {"Cb1": 0.8}], ids=_label)
+def test_the_nnmpc_guard_does_not_chatter_where_it_limits(control_model, mismatch):
+    # where the guard limits (unreachable setpoints), it stays engaged and the input
+    # capped until the setpoint changes: released and re-applied at its switching
+    # points, it drove the input from bound to bound (TV(u) 487 on the first member,
+    # the linear MPC's 29)
+    controller = NNMPC(control_model)
+    m = _run(controller, mismatch).metrics()
+    lmpc = _run(LinearMPC(), mismatch).metrics()
+    assert controller.n_setpoint_limited > 0
+    assert m.tv_u <= 1.5 * lmpc.tv_u

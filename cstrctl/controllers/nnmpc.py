@@ -270,6 +270,7 @@ class NNMPC(PredictiveController):
         self._preview = None
         self._estimator.reset(y0)
         self._reset_guard()
+        self._latched = (None, False, False)    # setpoint, engaged, limited
         self._u_lagged = float(u0)
 
     def _prepare(self):
@@ -348,7 +349,19 @@ class NNMPC(PredictiveController):
         offset = self._estimator.bias if self._estimator.offsets_the_model else 0.0
         engaged = (self._guard is not None
                    and self._u_lagged >= self._guard.u_peak - PEAK_INPUT_BAND)
-        r = self._limit_reference(self._take_reference(r), offset, engaged)
+        r = self._take_reference(r)
+        # once engaged, and once limited, the guard stays so until the setpoint changes:
+        # its switches move the input, which moves the lagged input and the disturbance
+        # estimate they depend on (released and re-applied every few steps, they drove
+        # the input from bound to bound)
+        setpoint = float(np.max(r))
+        if setpoint != self._latched[0]:
+            self._latched = (setpoint, False, False)
+        engaged = engaged or self._latched[1]
+        r = self._limit_reference(r, offset, engaged)
+        if self._u_cap is None and self._latched[2]:
+            self._u_cap = self._guard.u_peak
+        self._latched = (setpoint, engaged, self._u_cap is not None)
         solution = self._solve(r, self.u_last)
         self._u_cap = None
         if solution.success:
