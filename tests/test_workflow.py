@@ -11,6 +11,7 @@ import math
 import shutil
 import subprocess
 import types
+import warnings
 
 import numpy as np
 import pytest
@@ -18,7 +19,14 @@ import pytest
 from cstrctl import cli, narx, notebook_pdfs, reports, workflow
 from cstrctl._constants import CONTROLLERS, DEFAULT_METHOD, SCENARIOS
 from cstrctl._validate import check_int
-from cstrctl.controllers import LinearMPCConfig, MPCConfig, NMPCConfig, NNMPCConfig, OpenLoop
+from cstrctl.controllers import (
+    LinearMPCConfig,
+    MPCConfig,
+    NMPCConfig,
+    NNMPCConfig,
+    OpenLoop,
+    ReachabilityWarning,
+)
 from cstrctl.data import IdentificationConfig, IODataset
 from cstrctl.plant import CSTR, CSTRParams
 from cstrctl.reports._pages import _fmt
@@ -787,11 +795,12 @@ def _tests(verdict, failed=(), insufficient=(), n_samples=2500):
                                  insufficient=tuple(insufficient))
 
 
-def _loop(n_failed=0, n_unreachable=0, n_segments=4):
-    """A stand-in for a ClosedLoopResult with the given metrics."""
+def _loop(n_failed=0, n_unreachable=0, n_segments=4, limited=()):
+    """A stand-in for a ClosedLoopResult with the given metrics and guard warnings."""
     metrics = types.SimpleNamespace(n_failed=n_failed, n_unreachable=n_unreachable,
                                     segments=(None,) * n_segments)
-    return types.SimpleNamespace(metrics=lambda: metrics)
+    return types.SimpleNamespace(metrics=lambda: metrics,
+                                 metadata={"warnings": list(limited)})
 
 
 def _result(config=None, *, verdicts=None, loops=None):
@@ -829,6 +838,47 @@ def test_warnings_say_what_went_wrong(n_failed, n_unreachable, n_segments):
         f"scenario steps: {n_unreachable} of {n_segments} setpoints cannot be held by the "
         "run's plant (flagged, not scored)",
         f"closed loop regulation/lmpc: {n_failed + 1} failed controller steps"]
+
+
+def test_warnings_name_the_setpoints_a_guard_limited():
+    limited = ["setpoint 22.5 is above the reachable maximum 21.6 ...: limited to it",
+               "setpoint 21 is above the reachable maximum 20.9 ...: limited to it"]
+    result = _result(loops={"steps": {"nnmpc": _loop(limited=limited[:1]), "pi": _loop()},
+                            "near-peak": {"lmpc": _loop(1, limited=limited[1:])}})
+    assert workflow.run_warnings(result) == [
+        f"closed loop steps/nnmpc: {limited[0]}",
+        "closed loop near-peak/lmpc: 1 failed controller steps",
+        f"closed loop near-peak/lmpc: {limited[1]}"]
+
+
+class _WarningController(OpenLoop):
+    """An open loop that warns as a peak guard does on its 3rd step and with another
+    warning on its 5th."""
+
+    def step(self, y_measured, r, *, x=None):
+        self._n = getattr(self, "_n", 0) + 1
+        if self._n == 3:
+            warnings.warn("setpoint 9 is above the reachable maximum 8: limited to it",
+                          ReachabilityWarning, stacklevel=2)
+        if self._n == 5:
+            warnings.warn("something else", RuntimeWarning, stacklevel=2)
+        return super().step(y_measured, r, x=x)
+
+
+def test_a_closed_loop_of_the_run_keeps_its_guard_warnings_for_the_end():
+    plant = CSTR()
+    sc = Scenario.from_dict({"name": "two", "setpoints": [21.0, 21.2], "hold": 2.0})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = stages._closed_loop(plant, _WarningController, sc)
+    assert res.metadata["warnings"] == [
+        "setpoint 9 is above the reachable maximum 8: limited to it"]
+    # the guard's warning is kept, not printed; any other warning still reaches the caller
+    assert [(w.category, str(w.message)) for w in caught] == [
+        (RuntimeWarning, "something else")]
+    # the same loop outside the run: the plain closed loop warns as before
+    with pytest.warns(ReachabilityWarning, match="limited to it"):
+        run_closed_loop(plant, _WarningController(), sc)
 
 
 @pytest.mark.parametrize("changes,expected", [

@@ -138,10 +138,11 @@ def _config_warnings(config):
 def run_warnings(result):
     """What went wrong in a run, one sentence each, from the run's own numbers.
 
-    Failed controller steps (per scenario and controller), models whose correlation tests
-    fail or have too few samples on the test record, scenarios with setpoints the run's
-    plant cannot hold, and seeds or settings outside the tested configurations (the
-    defaults and :meth:`RunConfig.quick`, the configurations of the README's figures).
+    Failed controller steps and setpoints a controller's peak guard limited (per scenario
+    and controller), models whose correlation tests fail or have too few samples on the
+    test record, scenarios with setpoints the run's plant cannot hold, and seeds or
+    settings outside the tested configurations (the defaults and :meth:`RunConfig.quick`,
+    the configurations of the README's figures).
 
     Parameters
     ----------
@@ -169,6 +170,8 @@ def run_warnings(result):
             if m.n_failed:
                 out.append(f"closed loop {scenario}/{controller}: {m.n_failed} failed "
                            "controller steps")
+            out.extend(f"closed loop {scenario}/{controller}: {message}"
+                       for message in runs[controller].metadata.get("warnings", ()))
         # reachability is the true plant's: the same for every controller of a scenario
         unreachable = max((m.n_unreachable for m in metrics.values()), default=0)
         if unreachable:

@@ -22,7 +22,14 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from cstrctl._constants import CONTROLLERS
-from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, OpenLoop, PIController
+from cstrctl.controllers import (
+    NNMPC,
+    IdealNMPC,
+    LinearMPC,
+    OpenLoop,
+    PIController,
+    ReachabilityWarning,
+)
 from cstrctl.data import concatenate_records, generate_identification_data
 from cstrctl.narx import SweepResult, hidden_size_sweep
 from cstrctl.plant import CSTR, SteadyStateMap
@@ -502,5 +509,21 @@ def stage_closed_loop(result, progress):
 
 
 def _closed_loop(plant, factory, sc):
-    """One closed loop with a fresh controller of `factory`."""
-    return run_closed_loop(plant, factory(), sc)
+    """One closed loop with a fresh controller of `factory`.
+
+    The controller's :class:`~cstrctl.controllers.ReachabilityWarning` messages (a
+    setpoint limited by its peak guard) go into ``metadata["warnings"]`` instead of the
+    console, so that the run reports them with its other warnings, once, at its end
+    (:func:`cstrctl.workflow.outputs.run_warnings`); other warnings pass through.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ReachabilityWarning)
+        result = run_closed_loop(plant, factory(), sc)
+    limited = []
+    for w in caught:
+        if issubclass(w.category, ReachabilityWarning):
+            limited.append(str(w.message))
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    result.metadata["warnings"] = limited
+    return result
