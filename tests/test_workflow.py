@@ -605,7 +605,8 @@ class _Recorder:
         monkeypatch.setattr(stages, "PIController",
                             types.SimpleNamespace(simc=controller("PIController.simc")))
         monkeypatch.setattr(stages, "run_closed_loop", lambda plant, controller, sc:
-                            rec.loops.append((plant, controller, sc)))
+                            rec.loops.append((plant, controller, sc))
+                            or types.SimpleNamespace(metadata={}))
 
     def config(self, name):
         """The config (or the keywords) the controller `name` received."""
