@@ -30,6 +30,7 @@ import resource
 import tempfile
 import time
 
+import matplotlib
 import psutil
 
 from cstrctl import __version__, workflow
@@ -169,6 +170,7 @@ def print_table(title, timer, order):
 
 
 def main(argv=None):
+    matplotlib.use("Agg")  # as ``cstrctl run``: this process draws a share of the pages
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the --quick run")
     parser.add_argument("--full", action="store_true", help="only the full run")

@@ -3,9 +3,9 @@
 :meth:`Report.write` with ``n_workers > 1`` deals the pages to parts drawn on loky workers
 and merges their pages in the report's order (cstrctl/reports/_render.py). Against one
 process: the same pages in the same order (each page's text), sizes and metadata, the
-same PNG files pixel for pixel, the parent's rcParams on the workers, and nothing
-half-written when a page fails. The dealing of pages to parts is checked on its own for
-several page lists.
+same PNG files pixel for pixel (with this process drawing a part or not), the parent's
+rcParams on the workers, and nothing half-written when a page fails. The dealing of pages
+to parts is checked on its own for several page lists.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import pytest
 from pypdf import PdfReader
 
 from cstrctl import reports
+from cstrctl.reports import _render
 from cstrctl.reports._render import _PNG_COST, split_pages
 
 
@@ -61,8 +62,12 @@ def _pages_text(path):
     return [page.extract_text() for page in PdfReader(path).pages]
 
 
+@pytest.mark.parametrize("parent_draws", [True, False])
 @pytest.mark.parametrize("n_pages, seed", [(2, 0), (5, 1), (9, 2)])
-def test_two_workers_write_the_report_of_one(tmp_path, n_pages, seed):
+def test_two_workers_write_the_report_of_one(tmp_path, n_pages, seed, parent_draws,
+                                             monkeypatch):
+    # with Agg this process draws a part; with another backend two workers draw them
+    monkeypatch.setattr(_render, "_draws_with_agg", lambda: parent_draws)
     one, two = tmp_path / "one", tmp_path / "two"
     one.mkdir()
     two.mkdir()

@@ -23,8 +23,8 @@ import uuid
 import warnings
 
 import numpy as np
-from pypdf import PdfReader, PdfWriter
 
+from cstrctl._parallel import run_tasks
 from cstrctl.data import atomic_write
 
 __all__ = ["render_pages", "render_parallel", "split_pages", "write_png"]
@@ -176,14 +176,31 @@ def _render_part(pages, pdf_path, folder, dpi, metadata, to_page_size, rc):
     from matplotlib.backends.backend_pdf import PdfPages
 
     wall, cpu = time.perf_counter(), time.process_time()
-    plt.switch_backend("agg")  # a worker draws off screen, whatever its environment says
+    if not _draws_with_agg():
+        plt.switch_backend("agg")  # a worker draws off screen, whatever its environment says
     with matplotlib.rc_context(rc), PdfPages(pdf_path, metadata=metadata) as pdf:
         pngs = render_pages(pages, pdf, folder, dpi=dpi, to_page_size=to_page_size)
     return pngs, time.perf_counter() - wall, time.process_time() - cpu
 
 
+def _draws_with_agg():
+    """Whether pyplot's backend is already Agg (chosen, not to be chosen on first use)."""
+    import matplotlib  # matplotlib only when drawing
+
+    try:
+        backend = matplotlib.get_backend(auto_select=False)
+    except TypeError:  # matplotlib < 3.10: no way to ask without choosing
+        return False
+    return backend is not None and backend.lower() == "agg"
+
+
 def render_parallel(pages, parts, pdf_path, folder, *, dpi, metadata, to_page_size):
-    """Draw each part on a worker process and merge their pages in order into `pdf_path`.
+    """Draw each part on a process and merge their pages in order into `pdf_path`.
+
+    This process draws a part itself when its pyplot backend is already Agg (as in
+    ``cstrctl run``; :func:`cstrctl._parallel.run_tasks`), saving a worker's start and
+    its imports; with another backend (a notebook's, a desktop's) every part goes to a
+    worker, so that this process's figures and backend stay as they are.
 
     Parameters
     ----------
@@ -208,16 +225,16 @@ def render_parallel(pages, parts, pdf_path, folder, *, dpi, metadata, to_page_si
         ``(pngs, n_pages)``: the PNG files written, in page order, and the merged PDF's
         page count.
     """
-    from joblib import Parallel, delayed  # heavy (loky): only when drawing on workers
+    from pypdf import PdfReader, PdfWriter  # only where the parts are merged
 
     paths = [os.path.join(folder, f".part-{i}-{uuid.uuid4().hex}.pdf")
              for i in range(len(parts))]
     rc = _rc_changes()
     try:
-        out = Parallel(n_jobs=len(parts), backend="loky", batch_size=1)(
-            delayed(_render_part)([pages[i] for i in part], path, folder, dpi, metadata,
-                                  to_page_size, rc)
-            for part, path in zip(parts, paths, strict=True))
+        tasks = [(_render_part, ([pages[i] for i in part], path, folder, dpi, metadata,
+                                 to_page_size, rc))
+                 for part, path in zip(parts, paths, strict=True)]
+        out = run_tasks(tasks, len(parts), here=_draws_with_agg())
         for i, (part, (_, wall, cpu)) in enumerate(zip(parts, out, strict=True)):
             _log.debug("task %s: %.2f s, %.2f s CPU",
                        f"report part {i + 1} ({len(part)} pages)", wall, cpu)

@@ -21,6 +21,7 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from cstrctl._constants import CONTROLLERS
+from cstrctl._parallel import run_tasks
 from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, OpenLoop, PIController
 from cstrctl.data import concatenate_records, generate_identification_data
 from cstrctl.narx import SweepResult, hidden_size_sweep
@@ -380,32 +381,25 @@ def _fit_control(model, long_hold, data):
 
 def _map(tasks, n_workers, first=None, labels=None):
     """``[function(*args) for function, args in tasks]`` on up to `n_workers` processes,
-    every task with one BLAS thread.
+    this one included (:func:`cstrctl._parallel.run_tasks`), every task with one BLAS
+    thread.
 
     One BLAS thread makes a task's numbers independent of the number of workers and of
     the machine's cores (a network's fit amplifies the round-off of a threaded sum), and
-    saves the CPU time that idle BLAS threads spend waiting on a loaded machine. The
-    loky processes (joblib's, reused from stage to stage) are given the tasks in the order
+    saves the CPU time that idle BLAS threads spend waiting on a loaded machine. This
+    process and the loky workers (reused from stage to stage) take the tasks in the order
     of the indices `first` (the longest first); the results keep the order of `tasks`.
     With one worker, or one task, the tasks run in this process in their order. Each
     task's wall and CPU seconds go to the ``cstrctl.workflow`` log at DEBUG level, named
     by `labels` (``benchmarks/bench_run.py`` prints them).
     """
     n = min(n_workers, len(tasks), os.cpu_count() or 1)
-    order = list(range(len(tasks))) if first is None or n <= 1 else list(first)
-    if n <= 1:
-        out = [_one_thread(*tasks[i]) for i in order]
-    else:
-        from joblib import Parallel, delayed  # heavy (loky): only when a stage runs on workers
-
-        out = Parallel(n_jobs=n, backend="loky", batch_size=1)(
-            delayed(_one_thread)(*tasks[i]) for i in order)
-    results = [None] * len(tasks)
-    for i, (value, wall, cpu) in zip(order, out, strict=True):
-        results[i] = value
-        name = tasks[i][0].__name__ if labels is None else labels[i]
+    order = None if first is None or n <= 1 else list(first)
+    out = run_tasks([(_one_thread, task) for task in tasks], n, order=order)
+    for i, (task, (_, wall, cpu)) in enumerate(zip(tasks, out, strict=True)):
+        name = task[0].__name__ if labels is None else labels[i]
         _log.debug("task %s: %.2f s, %.2f s CPU", name, wall, cpu)
-    return results
+    return [value for value, _, _ in out]
 
 
 def _one_thread(function, args):

@@ -40,6 +40,9 @@ def main(args):
     int
         0.
     """
+    import matplotlib  # the run draws only into files
+
+    matplotlib.use("Agg")  # so this process draws a share of the report's pages too
     config = workflow.load_config(args.config)  # every key checked before any work
     out = {} if args.out is None else {"out_dir": args.out}
     handler = _stage_log()

@@ -1,0 +1,75 @@
+"""Tasks on this process and loky workers (cstrctl/_parallel.py): the results of a loop.
+
+Against the plain loop: the results in the tasks' order for several orders and process
+counts, the parent and a worker both taking tasks, one process running the tasks here in
+the given order, and the first error raised (from the parent or from a worker) with no
+task started after it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from cstrctl._parallel import run_tasks
+
+
+def _square_and_pid(x, pause=0.0):
+    time.sleep(pause)
+    return x * x, os.getpid()
+
+
+def _fail_on(x, bad):
+    if x == bad:
+        raise ValueError(f"task {x} failed on purpose")
+    return x
+
+
+@pytest.mark.parametrize("n_processes, order", [
+    (2, None), (2, [5, 3, 1, 0, 2, 4]), (3, [0, 5, 1, 4, 2, 3]), (2, [5, 4, 3, 2, 1, 0])])
+def test_results_keep_the_order_of_the_tasks(n_processes, order):
+    tasks = [(_square_and_pid, (i, 0.05)) for i in range(6)]
+    out = run_tasks(tasks, n_processes, order=order)
+    assert [value for value, _ in out] == [i * i for i in range(6)]
+    pids = {pid for _, pid in out}
+    assert os.getpid() in pids and len(pids) >= 2  # this process and a worker worked
+
+
+def test_without_here_only_workers_take_tasks():
+    out = run_tasks([(_square_and_pid, (i, 0.02)) for i in range(4)], 2, here=False)
+    assert [value for value, _ in out] == [0, 1, 4, 9]
+    assert os.getpid() not in {pid for _, pid in out}
+
+
+@pytest.mark.parametrize("n_processes", [1, 5])
+def test_one_process_or_one_task_runs_here_in_order(n_processes):
+    calls = []
+    tasks = [(calls.append, (i,)) for i in range(3)]
+    if n_processes == 1:
+        assert run_tasks(tasks, 1, order=[2, 0, 1]) == [None] * 3
+        assert calls == [2, 0, 1]
+    else:
+        assert run_tasks(tasks[:1], n_processes) == [None]
+        assert calls == [0]
+
+
+@pytest.mark.parametrize("bad", [0, 3, 7])
+def test_the_first_error_is_raised(bad):
+    tasks = [(_fail_on, (i, bad)) for i in range(8)]
+    with pytest.raises(ValueError, match=f"task {bad} failed on purpose"):
+        run_tasks(tasks, 2)
+
+
+def test_no_task_starts_after_an_error_here():
+    calls = []
+
+    def record(i):  # runs here only (a local function; the error is this process's)
+        calls.append(i)
+        if i == 1:
+            raise RuntimeError("stop")
+
+    with pytest.raises(RuntimeError, match="stop"):
+        run_tasks([(record, (i,)) for i in range(5)], 1)
+    assert calls == [0, 1]
