@@ -13,7 +13,7 @@ PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "cstrctl"
 
 #: Layers from the bottom up; a module may import its own layer and those below it.
 LAYERS = (
-    ("_constants", "_validate", "_version", "_compiled", "_threads"),
+    ("_constants", "_validate", "_version", "_compiled", "_threads", "_parallel"),
     ("plotting",),
     ("plant", "excitation"),
     ("data",),
