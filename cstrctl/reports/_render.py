@@ -23,6 +23,7 @@ import uuid
 import warnings
 
 import numpy as np
+from pypdf import PdfReader, PdfWriter
 
 from cstrctl._parallel import run_tasks
 from cstrctl.data import atomic_write
@@ -225,8 +226,6 @@ def render_parallel(pages, parts, pdf_path, folder, *, dpi, metadata, to_page_si
         ``(pngs, n_pages)``: the PNG files written, in page order, and the merged PDF's
         page count.
     """
-    from pypdf import PdfReader, PdfWriter  # only where the parts are merged
-
     paths = [os.path.join(folder, f".part-{i}-{uuid.uuid4().hex}.pdf")
              for i in range(len(parts))]
     rc = _rc_changes()
