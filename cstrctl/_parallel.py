@@ -59,10 +59,12 @@ def run_tasks(tasks, n_processes, order=None, *, here=True):
             function, args = tasks[i]
             results[i] = function(*args)
         return results
-    # loky only when there are workers (its import starts threads and semaphores)
-    from joblib.externals.loky import get_reusable_executor
+    # joblib's (loky) only when there are workers; its own factory, so that a later
+    # joblib.Parallel in this process can reuse or replace the executor
+    from joblib.executor import get_memmapping_executor
 
-    executor = get_reusable_executor(max_workers=n_workers, env=_WORKER_ENV)
+    # max_nbytes=None: arguments pickled whole, no memory-mapped files left behind
+    executor = get_memmapping_executor(n_workers, env=_WORKER_ENV, max_nbytes=None)
     lock, errors = threading.Lock(), []
 
     def take():

@@ -2,8 +2,8 @@
 
 Against the plain loop: the results in the tasks' order for several orders and process
 counts, the parent and a worker both taking tasks, one process running the tasks here in
-the given order, and the first error raised (from the parent or from a worker) with no
-task started after it.
+the given order, the first error raised (from the parent or from a worker) with no
+task started after it, and joblib.Parallel working before and after in the same process.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import os
 import time
 
 import pytest
+from joblib import Parallel, delayed
 
 from cstrctl._parallel import run_tasks
 
@@ -73,3 +74,14 @@ def test_no_task_starts_after_an_error_here():
     with pytest.raises(RuntimeError, match="stop"):
         run_tasks([(record, (i,)) for i in range(5)], 1)
     assert calls == [0, 1]
+
+
+def test_joblib_parallel_runs_before_and_after():
+    # the workers are joblib's: a joblib.Parallel in the same process reuses or replaces
+    # them (a bare loky executor broke the next Parallel's temporary-folder manager)
+    tasks = [(_square_and_pid, (i, 0.01)) for i in range(4)]
+    assert [v for v, _ in run_tasks(tasks, 2)] == [0, 1, 4, 9]
+    for n_jobs in (2, 1, 2):
+        out = Parallel(n_jobs=n_jobs, backend="loky")(delayed(abs)(-i) for i in range(4))
+        assert out == [0, 1, 2, 3]
+        assert [v for v, _ in run_tasks(tasks, 2)] == [0, 1, 4, 9]
