@@ -473,5 +473,11 @@ def stage_closed_loop(result, progress):
 
 
 def _closed_loop(plant, factory, sc):
-    """One closed loop with a fresh controller of `factory`."""
-    return run_closed_loop(plant, factory(), sc)
+    """One closed loop with a fresh controller of `factory`, without the controllers'
+    per-step ReachabilityWarnings: the run's own warnings name the setpoints that cannot be
+    held (:func:`cstrctl.workflow.run_warnings`), and a loop in this process would print
+    them between the stage lines (a worker's never reached the console)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="setpoint .* above the reachable maximum",
+                                category=UserWarning)
+        return run_closed_loop(plant, factory(), sc)
