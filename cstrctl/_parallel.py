@@ -14,6 +14,8 @@ from __future__ import annotations
 import collections
 import threading
 
+from cstrctl._validate import check_int
+
 __all__ = ["run_tasks"]
 
 #: Environment of the worker processes: one BLAS/OpenMP thread, as joblib gives each of
@@ -48,9 +50,19 @@ def run_tasks(tasks, n_processes, order=None, *, here=True):
     Raises
     ------
     Exception
-        The first exception a task raised (in this process or a worker), once the tasks
-        already started have finished; no further task is started after it.
+        The exception a task raised (this process's first, else the first a worker's
+        task raised), once the tasks already started have finished; no further task is
+        started after it.
+    KeyboardInterrupt
+        At once: an interrupt (Ctrl-C) in this process, while it runs a task or waits,
+        stops the workers (their tasks in flight are killed) and starts no further task.
+    ValueError
+        If `n_processes` is not a positive integer or `order` is not an order of the tasks.
     """
+    check_int("n_processes", n_processes, minimum=1)
+    if order is not None and sorted(order) != list(range(len(tasks))):
+        raise ValueError(f"`order` must hold each index of the {len(tasks)} tasks once; "
+                         f"got {list(order)!r}.")
     queue = collections.deque(range(len(tasks)) if order is None else order)
     results = [None] * len(tasks)
     n_workers = min(n_processes, len(queue)) - here
@@ -87,11 +99,15 @@ def run_tasks(tasks, n_processes, order=None, *, here=True):
         while here and (i := take()) is not None:
             function, args = tasks[i]
             results[i] = function(*args)
+        for thread in feeders:
+            thread.join()
     except BaseException as exc:
         with lock:
             errors.insert(0, exc)
-    finally:
-        for thread in feeders:
+        if not isinstance(exc, Exception):  # Ctrl-C or exit: the workers' tasks killed
+            executor.shutdown(wait=False, kill_workers=True)
+            raise
+        for thread in feeders:  # a task's error: the tasks in flight finish
             thread.join()
     if errors:
         raise errors[0]

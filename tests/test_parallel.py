@@ -85,3 +85,39 @@ def test_joblib_parallel_runs_before_and_after():
         out = Parallel(n_jobs=n_jobs, backend="loky")(delayed(abs)(-i) for i in range(4))
         assert out == [0, 1, 2, 3]
         assert [v for v, _ in run_tasks(tasks, 2)] == [0, 1, 4, 9]
+
+
+def _interrupt_here_or_sleep(i, parent, folder, pause):
+    """In the parent: Ctrl-C; on a worker: sleep, then leave a file named after the task."""
+    if os.getpid() == parent:
+        raise KeyboardInterrupt
+    time.sleep(pause)
+    (folder / str(i)).write_text("done")
+
+
+@pytest.mark.parametrize("here", [True, False])
+def test_an_interrupt_stops_the_workers_at_once(tmp_path, here):
+    # the parent's own task is interrupted (here=True), or the parent is interrupted while
+    # it waits (here=False: SIGINT, as Ctrl-C sends it, from a timer thread)
+    import signal
+    import threading
+
+    tasks = [(_interrupt_here_or_sleep, (i, os.getpid(), tmp_path, 3.0)) for i in range(6)]
+    timer = None if here else threading.Timer(
+        0.5, os.kill, (os.getpid(), signal.SIGINT))
+    if timer is not None:
+        timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        run_tasks(tasks, 2, here=here)
+    time.sleep(4.0)  # a task in flight would have finished by now, had it not been killed
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("n_processes", "order", "match"), [
+    (0, None, "n_processes"), (2, [0, 0, 1], "order"), (2, [0, 1], "order"),
+    (2, [0, 1, 3], "order")])
+def test_bad_arguments_are_refused_before_any_task(n_processes, order, match):
+    calls = []
+    with pytest.raises(ValueError, match=match):
+        run_tasks([(calls.append, (i,)) for i in range(3)], n_processes, order=order)
+    assert calls == []
