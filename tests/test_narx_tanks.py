@@ -264,6 +264,15 @@ def test_output_floor_leaves_the_rows_below_out(floor):
     np.testing.assert_array_equal(w[~inside & ~below], 1.0)
 
 
+@pytest.mark.parametrize("above", [0.0, 1.0, 1e9])
+def test_an_output_floor_above_every_row_is_refused(above):
+    # every row weighted 0 would return the untrained network as a "successful" fit
+    floor = float(np.max(_y[:-1])) + above + 1e-9
+    with pytest.raises(ValueError, match=r"`output_floor` = .* leaves no training row"):
+        NARXModel(1, 1, hidden_layer_size=3, solver="normal", output_floor=floor,
+                  max_nfev=5).fit(_u, _y, dt=1.0)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_output_floor_is_the_lm_fit_with_those_rows_weighted_zero(seed):
     # the model's rows below the floor (by their newest output) get weight 0 in its LM

@@ -80,19 +80,22 @@ def test_nnmpc_within_two_percent_of_the_ideal_nmpc(fitted, plant_name, scenario
     assert nnmpc.iae <= (1 + TOLERANCE) * ideal.iae, (nnmpc.iae, ideal.iae)
 
 
-@pytest.mark.xfail(strict=False, reason="the control recipe's fit depends on the CPU's "
-                   "round-off (issue 10 item 2): README's plant `steps` +5.6 % on the last "
-                   "session's machine, 90.45 vs 46.81 (+93 %) on an AMD EPYC with OpenBLAS' "
-                   "Haswell kernels")
 def test_readme_plant_steps_no_longer_fail(fitted):
     """What the placed references fixed (not the target): before, `steps` kept 21.4764
     on a plant resting at 21.82 and the NNMPC failed 15 steps at IAE 48.2 vs 38.9 (+24 %);
-    now no step fails and `steps` is within 10 % (measured +5.6 %)."""
+    now no step fails and `steps` is within 10 % (measured +5.6 %). The 10 % holds on one
+    CPU and not on another (the control recipe's fit follows the BLAS kernels' round-off,
+    issue 10 item 2), so that part alone is an expected failure where it misses."""
     config, plant, factories = fitted("readme")
+    gaps = {}
     for name in README_TABLE["scenarios"]["names"]:
         sc = stages.make_scenarios(config, plant)[name]
         nnmpc = run_closed_loop(plant, factories["nnmpc"](), sc).metrics()
         ideal = run_closed_loop(plant, factories["nmpc"](), sc).metrics()
         assert nnmpc.n_failed == 0, name
-        if name == "steps":
-            assert nnmpc.iae <= 1.10 * ideal.iae, (nnmpc.iae, ideal.iae)
+        gaps[name] = (nnmpc.iae, ideal.iae)
+    nnmpc_iae, ideal_iae = gaps["steps"]
+    if nnmpc_iae > 1.10 * ideal_iae:
+        pytest.xfail(f"README's plant `steps`: NNMPC {nnmpc_iae:.2f} vs the ideal's "
+                     f"{ideal_iae:.2f} (+5.6 % on the last session's machine, +93 % on an "
+                     "AMD EPYC with OpenBLAS' Haswell kernels): issue 10 item 2")

@@ -184,7 +184,8 @@ def atomic_write(path, mode="wb", *, fsync=False):
                 os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
-        os.unlink(tmp)
+        with contextlib.suppress(FileNotFoundError):  # never mask the error itself
+            os.unlink(tmp)
         raise
 
 

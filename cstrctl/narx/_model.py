@@ -366,6 +366,10 @@ class NARXModel(BaseEstimator):
             weights = np.where(inside, w, 1.0)
         if floor is not None:
             weights[y[rows_t - 1] < floor] = 0.0
+            if not np.any(weights > 0):
+                raise ValueError(
+                    f"`output_floor` = {floor:g} leaves no training row: every y(t - 1) of "
+                    f"the regressor rows is below it (largest {np.max(y[rows_t - 1]):.4g}).")
         return weights
 
     def _structure(self):

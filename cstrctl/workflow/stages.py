@@ -517,7 +517,12 @@ def _closed_loop(plant, factory, sc):
     for w in caught:
         if issubclass(w.category, ReachabilityWarning):
             limited.append(str(w.message))
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        else:  # shown once per place, as the warning filters would have done
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno,
+                                   registry=_PASSED_ON)
     result.metadata["warnings"] = limited
     return result
+
+
+#: The registry of the warnings :func:`_closed_loop` passes on (once per place).
+_PASSED_ON = {}
