@@ -378,8 +378,9 @@ class Report:
     def write(self, folder, *, pdf_name="report.pdf", metadata=None, dpi=100, n_workers=1):
         """Write ``pdf_name`` and the PNG files into `folder`.
 
-        With more than one worker the pages are dealt to parts of about equal cost, each
-        drawn on a worker process (joblib's loky) into a PDF of its own, and the pages are
+        With more than one process the pages are dealt to parts of about equal cost, each
+        drawn on a process (this one when pyplot's backend is Agg, and loky workers) into
+        a PDF of its own, and the pages are
         merged in the report's order into one PDF with the same pages and metadata
         (:func:`~cstrctl.reports._render.render_parallel`). The PDF is written atomically.
 
@@ -393,7 +394,8 @@ class Report:
         dpi : float, default=100
             Resolution of the PNG files.
         n_workers : int, default=1
-            Worker processes drawing the pages (1: this process, in order).
+            Processes drawing the pages, this one included when pyplot's backend is
+            already Agg (else all are workers); 1: this process, in order.
 
         Returns
         -------

@@ -1,10 +1,10 @@
-"""Drawing a report's pages: each figure once for its PNG and once for the PDF, on workers.
+"""Drawing a report's pages: each figure once for its PNG and once for the PDF, in parts.
 
 :func:`render_pages` draws pages into one PDF (matplotlib's ``PdfPages``) and their PNG
 files; :func:`render_parallel` deals the pages to parts of about equal cost
-(:func:`split_pages`), draws each part on a worker process (joblib's loky) into a PDF of
-its own and merges the pages in the report's order into one PDF (pypdf), written
-atomically.
+(:func:`split_pages`), draws each part on a process (this one when pyplot's backend is
+Agg, and loky workers) into a PDF of its own and merges the pages in the report's order
+into one PDF (pypdf), written atomically.
 
 Where a page's time goes (profiled on the run report): matplotlib's text layout and tick
 labels, not the number of samples drawn. A page with a layout engine

@@ -47,8 +47,9 @@ STAGES = ("stage_data", "stage_identification", "stage_validation", "stage_close
 
 _log = logging.getLogger("cstrctl.workflow")
 
-#: Worker processes of the identification and closed-loop stages (joblib's loky, one BLAS
-#: thread each); 1 runs their tasks in this process, one after the other.
+#: Processes of the identification and closed-loop stages, this one included (the others
+#: joblib's loky workers; one BLAS thread each); 1 runs their tasks in this process, one
+#: after the other (:func:`cstrctl._parallel.run_tasks`).
 N_WORKERS = 2
 
 
@@ -360,9 +361,9 @@ def stage_data(result, progress):
 def stage_identification(result, progress):
     """Fit the paper's network, sweep the hidden size, fit the best and the control model.
 
-    The fits are independent: they run as tasks on :data:`N_WORKERS` worker processes
-    (the longest first), each with the seed of its configuration, so the models are the
-    ones fitted one after the other.
+    The fits are independent: they run as tasks on :data:`N_WORKERS` processes (this one
+    and loky workers; the longest first), each with the seed of its configuration, so
+    the models are the ones fitted one after the other.
 
     Parameters
     ----------
@@ -474,9 +475,9 @@ def stage_validation(result, progress):
 def stage_closed_loop(result, progress):
     """Every controller on every scenario.
 
-    The closed loops are independent: they run as tasks on :data:`N_WORKERS` worker
-    processes (the NNMPC's and the ideal NMPC's first, the slowest), each with a fresh
-    controller from :func:`make_controllers`.
+    The closed loops are independent: they run as tasks on :data:`N_WORKERS` processes
+    (this one and loky workers; the NNMPC's and the ideal NMPC's first, the slowest),
+    each with a fresh controller from :func:`make_controllers`.
 
     Parameters
     ----------
