@@ -76,6 +76,14 @@ def _raw_span(n_input_lags, input_blocks=None, filters=None, tanks=None):
     return max(span, tanks[1]) if tanks else span
 
 
+def _is_sequence(value, length=None):
+    """Whether `value` is a sized sequence that is not a string: non-empty, or of exactly
+    `length` items."""
+    if isinstance(value, str | bytes) or not hasattr(value, "__len__"):
+        return False
+    return len(value) > 0 if length is None else len(value) == length
+
+
 def _check_tanks(input_tanks, tank_length=None):
     """``None`` or ``(((tau_1, c), ...), length)`` from tank pairs and a window length.
 
@@ -87,12 +95,11 @@ def _check_tanks(input_tanks, tank_length=None):
         return None
     bad = ValueError("`input_tanks` must be None or a non-empty sequence of pairs "
                      f"(tau_1 in samples > 0, c >= 0); got {input_tanks!r}.")
-    if isinstance(input_tanks, str | bytes) or not hasattr(input_tanks, "__len__") \
-            or len(input_tanks) == 0:
+    if not _is_sequence(input_tanks):
         raise bad
     pairs = []
     for pair in input_tanks:
-        if isinstance(pair, str | bytes) or not hasattr(pair, "__len__") or len(pair) != 2:
+        if not _is_sequence(pair, 2):
             raise bad
         tau = check_finite_positive("input_tanks tau_1", pair[0])
         c = pair[1]
@@ -197,8 +204,7 @@ def _check_filters(input_filters, filter_length=None):
     """
     if input_filters is None:
         return None  # filter_length is ignored without filters (as the NARXModel says)
-    if isinstance(input_filters, str | bytes) or not hasattr(input_filters, "__len__") \
-            or len(input_filters) == 0:
+    if not _is_sequence(input_filters):
         raise ValueError("`input_filters` must be None or a non-empty sequence of time "
                          f"constants (samples, > 0); got {input_filters!r}.")
     taus = tuple(check_finite_positive("input_filters time constant", t)
@@ -244,15 +250,14 @@ def _check_blocks(input_blocks):
         return None
     bad = ValueError("`input_blocks` must be None, a pair (n_blocks, block_length) or a "
                      f"sequence of such pairs; got {input_blocks!r}.")
-    if isinstance(input_blocks, str | bytes) or not hasattr(input_blocks, "__len__") \
-            or len(input_blocks) == 0:
+    if not _is_sequence(input_blocks):
         raise bad
     groups = input_blocks
     if isinstance(groups[0], numbers.Integral):
         groups = (groups,)
     out = []
     for g in groups:
-        if isinstance(g, str | bytes) or not hasattr(g, "__len__") or len(g) != 2:
+        if not _is_sequence(g, 2):
             raise bad
         out.append((check_int("n_blocks", g[0], minimum=1, maximum=MAX_LAG),
                     check_int("block_length", g[1], minimum=1, maximum=MAX_LAG)))

@@ -32,6 +32,7 @@ from cstrctl.narx._embedding import (
     _check_lags,
     _check_tanks,
     _decimate_segments,
+    _is_sequence,
     _max_lag,
     _raw_span,
     _unpack_data,
@@ -323,10 +324,9 @@ class NARXModel(BaseEstimator):
         region = self.focus_region
         if region is None:
             return None
-        if isinstance(region, str | bytes) or not hasattr(region, "__len__") \
-                or len(region) != 2 or not all(
-                    isinstance(v, numbers.Real) and not isinstance(v, bool)
-                    and np.isfinite(v) for v in region):
+        if not _is_sequence(region, 2) or not all(
+                isinstance(v, numbers.Real) and not isinstance(v, bool) and np.isfinite(v)
+                for v in region):
             raise ValueError("`focus_region` must be None or a pair of finite numbers "
                              f"(u_min, y_min); got {region!r}.")
         if self.loss != "one_step" or (self.early_stopping
