@@ -75,6 +75,12 @@ def nrmse(y, yhat, start=0):
 
 
 # ------------------------------------------------------------------ the NARX model
+def _finite_number(value):
+    """Whether `value` is a finite real number (not a bool)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) \
+        and bool(np.isfinite(value))
+
+
 class NARXModel(BaseEstimator):
     """Neural NARX model of a SISO record, with one-step, k-step and free-run training.
 
@@ -318,23 +324,15 @@ class NARXModel(BaseEstimator):
     def _focus(self):
         """``(u_min, y_min, weight)`` of ``focus_region`` / ``focus_weight``, or None."""
         w = self.focus_weight
-        if isinstance(w, bool) or not isinstance(w, numbers.Real) or not np.isfinite(w) \
-                or w <= 0:
+        if not _finite_number(w) or w <= 0:
             raise ValueError(f"`focus_weight` must be a finite number > 0; got {w!r}.")
         region = self.focus_region
         if region is None:
             return None
-        if not _is_sequence(region, 2) or not all(
-                isinstance(v, numbers.Real) and not isinstance(v, bool) and np.isfinite(v)
-                for v in region):
+        if not _is_sequence(region, 2) or not all(_finite_number(v) for v in region):
             raise ValueError("`focus_region` must be None or a pair of finite numbers "
                              f"(u_min, y_min); got {region!r}.")
-        if self.loss != "one_step" or (self.early_stopping
-                                       and self.validation_metric == "free_run"):
-            raise ValueError("`focus_region` weighs the one-step LM fit only: it needs "
-                             "loss='one_step' without free-run early stopping; got "
-                             f"loss={self.loss!r}, early_stopping={self.early_stopping!r}, "
-                             f"validation_metric={self.validation_metric!r}.")
+        self._check_one_step_weighting("focus_region")
         return float(region[0]), float(region[1]), float(w)
 
     def _output_floor(self):
@@ -342,16 +340,21 @@ class NARXModel(BaseEstimator):
         floor = self.output_floor
         if floor is None:
             return None
-        if isinstance(floor, bool) or not isinstance(floor, numbers.Real) \
-                or not np.isfinite(floor):
+        if not _finite_number(floor):
             raise ValueError(f"`output_floor` must be None or a finite number; got "
                              f"{floor!r}.")
+        self._check_one_step_weighting("output_floor")
+        return float(floor)
+
+    def _check_one_step_weighting(self, name):
+        """Row weights (`name`) act on the one-step LM fit only: raise unless that is the
+        fit (``loss='one_step'`` without free-run early stopping)."""
         if self.loss != "one_step" or (self.early_stopping
                                        and self.validation_metric == "free_run"):
-            raise ValueError("`output_floor` weighs the one-step LM fit only: it needs "
+            raise ValueError(f"`{name}` weighs the one-step LM fit only: it needs "
                              "loss='one_step' without free-run early stopping; got "
-                             f"loss={self.loss!r}.")
-        return float(floor)
+                             f"loss={self.loss!r}, early_stopping={self.early_stopping!r}, "
+                             f"validation_metric={self.validation_metric!r}.")
 
     def _row_weights(self, u, y, rows_t):
         """Weights of the regressor rows predicting ``y[rows_t]`` (None: unweighted)."""
