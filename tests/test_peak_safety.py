@@ -87,6 +87,19 @@ def test_the_guarded_peak_is_the_one_of_the_operating_branch(u_peak, u_start):
     assert PeakGuard(u, y, 0.05).u_peak == 0.0     # the global maximum, by default
 
 
+@pytest.mark.parametrize("u_peak", [1.3, 1.5, 2.0])
+@pytest.mark.parametrize("dip", [0.01, 0.05, 0.3])
+def test_from_a_dip_the_guard_climbs_the_rising_branch(u_peak, dip):
+    # a model's map with a spurious maximum at small u and a local minimum at the
+    # operating input u = 1: the peak is the one above it, not the one at small u
+    u = np.linspace(0.0, 4.0, 41)
+    y = 21.0 - (u - u_peak) ** 2
+    y[:10] = 22.0 - (u[:10] - 0.3) ** 2 + dip      # higher than the branch's peak
+    y[10] = min(y[9], y[11]) - dip                  # the dip at u = 1
+    guard = PeakGuard(u, y, 0.05, u_start=1.0)
+    assert guard.u_peak == pytest.approx(u_peak) and guard.y_peak == pytest.approx(21.0)
+
+
 @pytest.mark.parametrize("offset", [-2.0, -0.3, 0.0, 0.4])
 def test_guard_limits_only_setpoints_above_the_estimated_maximum(offset):
     u = np.linspace(0.0, 4.0, 41)

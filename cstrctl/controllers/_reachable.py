@@ -245,15 +245,20 @@ class PeakGuard:
 
 def _branch_peak(y, start):
     """Index of the local maximum of `y` reached by climbing from index `start` (of the
-    global maximum when `start` is None)."""
+    global maximum when `start` is None).
+
+    The climb goes towards larger inputs when `y` does not fall there (the rising
+    branch, whose peak lies above the operating input), else towards smaller ones, and
+    keeps its direction: from a dip (a local minimum of a model's map) it climbs the
+    rising branch, not a spurious maximum at small inputs.
+    """
     if start is None:
         return int(np.argmax(y))
+    step = 1 if start + 1 < y.size and y[start + 1] >= y[start] else -1
     i = start
-    while True:
-        up = [j for j in (i - 1, i + 1) if 0 <= j < y.size and y[j] > y[i]]
-        if not up:
-            return i
-        i = max(up, key=lambda j: y[j])
+    while 0 <= i + step < y.size and y[i + step] > y[i]:
+        i += step
+    return i
 
 
 class PeakEvidence:
