@@ -763,6 +763,19 @@ def test_default_run_builds_what_it_always_built(monkeypatch):
                for _, _, kwargs in rec.validations)
 
 
+def test_an_empty_toml_array_unsets_a_preset_parameter(tmp_path):
+    # TOML has no null: [] removes what the preset sets where the model's default is None
+    path = tmp_path / "run.toml"
+    path.write_text('[models.control]\ninput_tanks = []\nfocus_region = []\n'
+                    'output_floor = []\ninput_blocks = [20, 50]\nloss = "k_step"\n')
+    params = load_config(path).models.control.params
+    assert params["input_tanks"] is None and params["focus_region"] is None
+    assert params["output_floor"] is None and params["input_blocks"] == (20, 50)
+    path.write_text('[models.control]\nhidden_layer_size = []\n')
+    with pytest.raises(ConfigError, match=r"models\.control\.hidden_layer_size"):
+        load_config(path)      # not a parameter whose default is None
+
+
 def test_config_is_hashable():
     assert hash(RunConfig()) == hash(RunConfig.from_dict({}))
     c = RunConfig().replace(models={"control": {"input_blocks": [[5, 10], [5, 40]]}})

@@ -79,10 +79,19 @@ def _record_section(own):
                    fixed={"params": "plant", "dt": "data.dt"})
 
 
+def _unset_empty(params):
+    """NARXModel parameters with TOML's empty array as None where None is the default
+    (TOML has no null: ``focus_region = []`` removes a preset's focus region)."""
+    return {k: None if v == () and NARX_DEFAULTS[k] is None else v for k, v in params.items()}
+
+
 def _narx_section(preset, exclude=()):
+    # the key types are the model's defaults', so that a preset's memory (None by
+    # default: any value, the model checks it) can be replaced by another or removed
     preset = dict(preset)
-    return Section(make=lambda **params: NARXParams(params), base=lambda built: preset,
-                   keys=value_keys({**NARX_DEFAULTS, **preset}, exclude=exclude),
+    return Section(make=lambda **params: NARXParams(_unset_empty(params)),
+                   base=lambda built: preset,
+                   keys=value_keys(NARX_DEFAULTS, exclude=exclude),
                    values=lambda obj: obj.params)
 
 
@@ -267,8 +276,9 @@ class RunConfig:
                         f"`{key}.n_samples` = {n} is too short to validate the {name} model: "
                         f"its shortest block has {shortest} samples at the model's sample "
                         f"time ({multiple} x data.dt), and max_lag_ {max_lag} plus "
-                        f"4 (validation.max_lag + 1) = {need_corr} correlation samples need "
-                        f"{need}.")
+                        f"{max(need_corr, v.k)} residual samples (the correlation tests' "
+                        f"{need_corr} for validation.max_lag = {v.max_lag}, or validation.k "
+                        f"= {v.k}) need {need}.")
 
     def _check_nnmpc_model(self):
         """The NNMPC's model must run at the controller's sample time, with its lags."""
@@ -412,7 +422,7 @@ class RunConfig:
         """The ``--quick`` variant: small enough to run in about 20 s on two cores.
 
         Changes (documented in the README): 3000 training samples, a 5000-sample test
-        record, 20000 samples for the best recipe, 15 000 long-hold samples for the
+        record, 20000 samples for the best recipe, 25 000 long-hold samples for the
         control model, the sweep reduced to hidden sizes 3 and 7, fewer training
         iterations for the paper network, the sweep and the best recipe (initial fit 100,
         LM 50, best recipe's LM 100), every scenario cut to 40 s.
@@ -424,7 +434,7 @@ class RunConfig:
         fewer = {"init_max_iter": 100, "max_nfev": 50}
         return self.replace(
             data={"n_samples": 3000}, test_data={"n_samples": 5000},
-            best_data={"n_samples": 20_000}, control_data={"n_samples": 15_000},
+            best_data={"n_samples": 20_000}, control_data={"n_samples": 25_000},
             models={"paper": fewer, "best": {"init_max_iter": 100, "max_nfev": 100,
                                              "multistep_max_nfev": 30}},
             sweep={"hidden_sizes": (3, 7), "lag_orders": ((2, 2),), "model": fewer},
