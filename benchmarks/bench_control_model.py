@@ -12,13 +12,14 @@ setting), once per output estimate of ``--bias-corrections``
 told), each model fitted once for all of them (issue 10 item 2, issue 14 item 5: how much
 of the gap is the estimate's). ``--scenarios`` adds ``near-peak`` or ``disturbance`` (its
 measurement noise, std 0.02 mol/l, is the preset's) and ``--tv`` prints TV(u) too.
-Recipes: ``control`` = the workflow's ``[models.control]`` (:data:`cstrctl.narx.CONTROL_PARAMS`),
-``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`, ``focus`` = :data:`cstrctl.narx.FOCUS_PARAMS`,
-``tank`` = :data:`cstrctl.narx.TANK_PARAMS` (the tank-filter input memory).
+Recipes: ``control`` = the workflow's ``[models.control]`` (:data:`cstrctl.narx.CONTROL_PARAMS`,
+the tank-filter input memory :data:`cstrctl.narx.TANK_PARAMS`), ``blocks`` =
+:data:`cstrctl.narx.BLOCK_PARAMS` (input block means, the default before the tank),
+``filters`` = :data:`cstrctl.narx.FILTER_PARAMS`, ``focus`` = :data:`cstrctl.narx.FOCUS_PARAMS`.
 
 Run from the repository root (one row is one fit, 20-200 s on a loaded 2-core machine)::
 
-    nice python benchmarks/bench_control_model.py              # control and tank recipes
+    nice python benchmarks/bench_control_model.py              # control and blocks recipes
     nice python benchmarks/bench_control_model.py --recipes filters --settings default \\
         --seeds 0 1 --hold-max 500
     nice python benchmarks/bench_control_model.py --recipes control --settings quick \\
@@ -38,7 +39,7 @@ import numpy as np
 from cstrctl import CSTR
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl._constants import SCENARIOS as ALL_SCENARIOS
-from cstrctl.narx import FILTER_PARAMS, FOCUS_PARAMS, TANK_PARAMS, NARXModel
+from cstrctl.narx import BLOCK_PARAMS, FILTER_PARAMS, FOCUS_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
 from cstrctl.workflow import RunConfig
 from cstrctl.workflow.stages import control_records, make_controllers, make_record, make_scenarios
@@ -46,7 +47,7 @@ from cstrctl.workflow.stages import control_records, make_controllers, make_reco
 SCENARIOS = ("steps", "matlab-demo")
 
 #: The presets a recipe names besides ``control`` (the run's own).
-RECIPES = {"filters": FILTER_PARAMS, "focus": FOCUS_PARAMS, "tank": TANK_PARAMS}
+RECIPES = {"blocks": BLOCK_PARAMS, "filters": FILTER_PARAMS, "focus": FOCUS_PARAMS}
 
 
 def recipe_params(config, recipe):
@@ -89,13 +90,15 @@ def run_row(config, recipe, plant, ideal, overrides=None, estimates=("kalman",),
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--recipes", nargs="+", default=["control", "tank"],
+    parser.add_argument("--recipes", nargs="+", default=["control", "blocks"],
                         choices=["control", *RECIPES])
     parser.add_argument("--settings", nargs="+", default=["default", "quick"],
                         choices=["default", "quick"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--hold-max", type=float, default=None,
                         help="longest hold of the long-hold records (s; the run's: 100)")
+    parser.add_argument("--long-hold-samples", type=int, default=None,
+                        help="samples of the long-hold record (the setting's unless told)")
     parser.add_argument("--params", type=json.loads, default=None,
                         help="NARXModel parameters over the recipe's, as a JSON object")
     parser.add_argument("--bias-corrections", nargs="+", default=["kalman"],
@@ -122,6 +125,8 @@ def main(argv=None):
                 long_hold = {"seed": 10 + 2 * seed}
                 if args.hold_max is not None:
                     long_hold["hold_max"] = args.hold_max
+                if args.long_hold_samples is not None:
+                    long_hold["n_samples"] = args.long_hold_samples
                 config = base.replace(data={"seed": seed}, control_data=long_hold)
                 r = run_row(config, recipe, plant, ideal, args.params, args.bias_corrections,
                             names)

@@ -170,7 +170,7 @@ def test_fit_presets_are_the_runs_models(tmp_path, monkeypatch):
         main(["fit", "--data", str(data), "--out", str(tmp_path / "m.npz"), "--preset",
               "control", "--hidden", "5", "--seed", "3"])
     assert (received[-1]["hidden_layer_size"], received[-1]["random_state"]) == (5, 3)
-    assert received[-1]["input_blocks"] == (20, 50)
+    assert received[-1]["input_tanks"] == ((275.0, 0.1),)
 
 
 def test_method_default_is_the_librarys(capsys):

@@ -170,7 +170,8 @@ BAD_CONFIGS = [
     ("[models.control]\ninput_blocks = [0, 50]\n", r"\[models.control\] `n_blocks` must be"),
     ("[models.best]\nalpha = \"x\"\n", r"`models.best.alpha` must be a number"),
     ("[nnmpc]\nn_output_lags = 3\n", r"`nnmpc.n_output_lags` = 3 differs from "
-                                      r"`models.control.n_output_lags` = 2"),
+                                      rf"`models.control.n_output_lags` = "
+                                      rf"{narx.CONTROL_PARAMS['n_output_lags']}"),
     ("[sweep]\nhidden_sizes = 7\n", r"`sweep.hidden_sizes` must be a list"),
     ("[sweep]\nhidden_sizes = [0]\n", r"`sweep.hidden_sizes` must be an integer >= 1"),
     ("[sweep]\nlag_orders = [2, 2]\n", r"`sweep.lag_orders` must be a list of "
@@ -497,7 +498,8 @@ _CHANGES = {
     "mpc": _MPC_CHANGES,
     "nnmpc": {**_MPC_CHANGES, "method": "trf", "max_iter": 40, "tol": 1e-5,
               "bias_correction": "parallel", "matlab_iterations": 3, "matlab_alpha": 0.01,
-              "n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
+              **{key: narx.CONTROL_PARAMS[key]
+                 for key in ("n_output_lags", "n_input_lags", "input_delay")},
               "state_noise": 2e-4, "disturbance_noise": 2e-3, "measurement_noise": 1e-3,
               "peak_margin": 0.08},
     "nmpc": {**_MPC_CHANGES, "method": "trf", "substeps": 3, "max_iter": 90, "tol": 1e-6,
@@ -533,7 +535,10 @@ _EXTRA = {"models.control.sample_time_multiple": {"models": {"nnmpc": "paper"}},
           "models.control.input_filters": {"models": {"control": {"loss": "one_step"}}},
           # the focus weights the one-step fit only
           "models.control.focus_region": {"models": {"control": {"loss": "one_step"}}},
-          "models.control.output_floor": {"models": {"control": {"loss": "one_step"}}}}
+          "models.control.output_floor": {"models": {"control": {"loss": "one_step"}}},
+          # the multi-step losses need the preset's one-step weighting removed
+          "models.control.loss": {"models": {"control": {"focus_region": [],
+                                                         "output_floor": []}}}}
 #: Small runs: one scenario, one hidden size (unless the case changes them).
 _SMALL = {"scenarios": {"names": ["steps"]}, "sweep": {"hidden_sizes": [3]}}
 

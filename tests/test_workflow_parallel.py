@@ -21,7 +21,7 @@ def _small(seed):
         data={"n_samples": 1500, "seed": seed}, test_data={"n_samples": 800},
         best_data={"n_samples": 6000}, control_data={"n_samples": 3000},
         models={"paper": fewer, "best": {**fewer, "n_input_lags": 10, "sample_time_multiple": 5},
-                "control": {**fewer, "multistep_max_nfev": 4, "input_blocks": (5, 20)}},
+                "control": {**fewer, "input_tanks": ((50.0, 0.1),), "tank_length": 200}},
         sweep={"hidden_sizes": (2, 3), "model": {"init_max_iter": 30, "max_nfev": 8}},
         scenarios={"names": ("steps",), "duration": 6.0, "mismatch": ()})
 

@@ -55,6 +55,7 @@ from cstrctl.narx._regressor import NARXRegressor
 from cstrctl.narx.presets import (
     BEST_DATA,
     BEST_PARAMS,
+    BLOCK_PARAMS,
     CONTROL_DATA,
     CONTROL_PARAMS,
     FILTER_PARAMS,
@@ -70,6 +71,7 @@ from cstrctl.narx.sweep import SweepResult, hidden_size_sweep
 __all__ = [
     "BEST_DATA",
     "BEST_PARAMS",
+    "BLOCK_PARAMS",
     "CONTROL_DATA",
     "CONTROL_PARAMS",
     "FILTER_PARAMS",

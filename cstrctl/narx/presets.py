@@ -4,13 +4,12 @@
   at the data's 0.2 s.
 - :data:`BEST_PARAMS`, :data:`BEST_DATA`, :func:`fit_best_model`: the best recipe found,
   a 5-s model with 200 s of input memory.
-- :data:`CONTROL_PARAMS`, :data:`CONTROL_DATA`, :func:`fit_control_model`: the NNMPC's
-  prediction model at the controller's 0.2 s.
-- :data:`FILTER_PARAMS`: an alternative control model at 0.2 s whose input memory is a
-  bank of low-pass filters of ``u`` (it simulates better, see its comment; not the
-  default).
-- :data:`TANK_PARAMS`: a control model at 0.2 s whose input memory is a tank filter, the
-  level's own mass balance (see its comment).
+- :data:`CONTROL_PARAMS` (= :data:`TANK_PARAMS`), :data:`CONTROL_DATA`,
+  :func:`fit_control_model`: the NNMPC's prediction model at the controller's 0.2 s,
+  whose input memory is a tank filter, the level's own mass balance (see its comment).
+- :data:`BLOCK_PARAMS`, :data:`FILTER_PARAMS`, :data:`FOCUS_PARAMS`: alternative control
+  models at 0.2 s whose input memories are linear (block means of ``u``, banks of
+  low-pass filters; not the default, see their comments).
 
 What they give on the 2000-sample seed-1 test record is printed by
 ``python benchmarks/bench_narx.py``: the paper's structure predicts one step well but
@@ -24,8 +23,8 @@ from __future__ import annotations
 from cstrctl.data import IdentificationConfig, concatenate_records, generate_identification_data
 from cstrctl.narx._model import NARXModel
 
-__all__ = ["BEST_DATA", "BEST_PARAMS", "CONTROL_DATA", "CONTROL_PARAMS", "FILTER_PARAMS",
-           "FOCUS_PARAMS", "PAPER_PARAMS", "TANK_PARAMS",
+__all__ = ["BEST_DATA", "BEST_PARAMS", "BLOCK_PARAMS", "CONTROL_DATA", "CONTROL_PARAMS",
+           "FILTER_PARAMS", "FOCUS_PARAMS", "PAPER_PARAMS", "TANK_PARAMS",
            "fit_best_model", "fit_control_model", "fit_paper_model"]
 
 
@@ -96,28 +95,33 @@ def fit_best_model(train=None, *, random_state=0, **overrides):
     return NARXModel(**{**BEST_PARAMS, **overrides}, random_state=random_state).fit(train)
 
 
-#: The model for the NNMPC: at the controller's 0.2 s, 2 output and 2 input lags plus 20
-#: block means of 50 samples (200 s of input memory, as the 5-s best model), 24-7-1 tanh,
-#: the network predicting the increment y(t+1) - y(t); one-step LM, then LM on the
-#: stacked 1..25-step errors of windows every 25 samples (5 s, the horizon over which
-#: the level's effect on the gain shows).
-CONTROL_PARAMS = {"n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
-                  "input_blocks": (20, 50), "hidden_layer_size": 7, "activation": "tanh",
-                  "predict_increment": True, "loss": "k_step", "horizon": 25,
-                  "window_stride": 25, "max_nfev": 100, "multistep_max_nfev": 60,
-                  "solver": "normal"}
+#: Alternative control model, the default until the tank filter (:data:`TANK_PARAMS`)
+#: replaced it: at the controller's 0.2 s, 2 output and 2 input lags plus 20 block means
+#: of 50 samples (200 s of input memory, as the 5-s best model), 24-7-1 tanh, the network
+#: predicting the increment y(t+1) - y(t); one-step LM, then LM on the stacked 1..25-step
+#: errors of windows every 25 samples (5 s, the horizon over which the level's effect on
+#: the gain shows). Why not the default: its free run and closed loop depend on the data
+#: seed and on the machine's floating-point round-off (``benchmarks/bench_control_model.py
+#: --recipes blocks tank``, issue 10): on the seed-1 test record free runs of 0.07-4.1
+#: NRMSE over data seeds 0-4 on one CPU (0.10-1.5 on another), the NNMPC +3 % to +214 %
+#: of the ideal NMPC's IAE on ``steps``; the block means give the level a time constant
+#: fixed in advance, so the model must read it from the output's slope.
+BLOCK_PARAMS = {"n_output_lags": 2, "n_input_lags": 2, "input_delay": 0,
+                "input_blocks": (20, 50), "hidden_layer_size": 7, "activation": "tanh",
+                "predict_increment": True, "loss": "k_step", "horizon": 25,
+                "window_stride": 25, "max_nfev": 100, "multistep_max_nfev": 60,
+                "solver": "normal"}
 
-#: Alternative control model, NOT the default (``NARXModel(**FILTER_PARAMS)``; the
-#: workflow's ``[models.control]`` cannot unset ``input_blocks`` yet): 1 output lag, 2
-#: input lags and four first-order low-pass filters of ``u`` with time constants 20, 50,
-#: 100 and 200 s (100-1000 samples of 0.2 s) over a 400-s kernel, 9-7-1 tanh predicting
+#: Alternative control model, NOT the default (``NARXModel(**FILTER_PARAMS)``): 1 output
+#: lag, 2 input lags and four first-order low-pass filters of ``u`` with time constants
+#: 20, 50, 100 and 200 s (100-1000 samples of 0.2 s) over a 400-s kernel, 9-7-1 tanh predicting
 #: the increment, one-step LM only, three initialisations kept by the free run of the
 #: training record. Why: the filters carry the slow level ``h`` in four regressors, so
 #: with one output lag the model simulates ``h`` from the inputs instead of reading it
 #: from the output's slope. Measured (``benchmarks/bench_control_model.py``, issue 10):
 #: free runs of 0.06-0.12 NRMSE on the seed-1 test record for some data seeds and
 #: initial weights, 0.2-1.8 for others, and a closed loop that is worse than
-#: :data:`CONTROL_PARAMS`' where the NNMPC holds ``u`` still (the filters then sit on
+#: :data:`BLOCK_PARAMS`' where the NNMPC holds ``u`` still (the filters then sit on
 #: their diagonal, all equal to ``u``, which the training records with holds <= 100 s
 #: rarely visit: the model's steady-state map is wrong there).
 FILTER_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
@@ -141,7 +145,7 @@ FILTER_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
 #: seeds 2-4 but +27 % on ``steps`` at seed 0: after a hold at small ``u`` the filters
 #: misjudge the fast-changing level and the model predicts the rise after a step up 2-5
 #: times too fast, an error the Kalman bias estimate amplifies (the 2-output-lag
-#: :data:`CONTROL_PARAMS` reads the level from the measured slope). Not the default:
+#: :data:`BLOCK_PARAMS` reads the level from the measured slope). Not the default:
 #: it misses issue 10 item 1 at the default seed and item 2 on half the rows.
 FOCUS_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
                 "input_filters": (50.0, 100.0, 250.0, 500.0, 1000.0, 2000.0),
@@ -149,9 +153,10 @@ FOCUS_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
                 "predict_increment": True, "loss": "one_step", "max_nfev": 200,
                 "solver": "normal", "focus_region": (0.4, 18.5), "focus_weight": 100.0}
 
-#: Control model with a tank filter (issue 10): 1 output lag, 1 input lag and the outflow
-#: of one tank filter of ``u`` (:func:`cstrctl.narx._embedding.tank_features`; ``tau_1 =
-#: 275`` samples = 55 s at ``u = 1``, offset ``c = 0.1``) over a 600-s window, 3-10-1
+#: The control model, a tank filter as input memory (issue 10): 1 output lag, 1 input
+#: lag and the outflow of one tank filter of ``u``
+#: (:func:`cstrctl.narx._embedding.tank_features`; ``tau_1 = 275`` samples = 55 s at
+#: ``u = 1``, offset ``c = 0.1``) over a 600-s window, 3-10-1
 #: tanh predicting the increment, one-step LM (200 evaluations) weighted 100:1 to the rows
 #: with ``u >= 0.4`` and ``Cb >= 18.5`` (``focus_region``, see :data:`FOCUS_PARAMS`),
 #: the rows with ``Cb < 15`` left out (``output_floor``: near an empty tank one sample's
@@ -168,19 +173,23 @@ FOCUS_PARAMS = {"n_output_lags": 1, "n_input_lags": 2, "input_delay": 0,
 #: With ``(Cb, u, q)`` the network sees the plant's whole state, so one lag of each
 #: suffices. The filter starts each 600-s window at the steady state of its oldest input;
 #: an error there decays with the level's time constant (``exp(-3)`` or better at
-#: ``w1 <= 2``). Measured (``benchmarks/bench_control_model.py --recipes tank``; data
-#: seeds 0-4, seed-1 test record): default setting, free runs 0.015-0.028 (seed 1:
-#: 0.104), 7-step errors below persistence's / 14, NNMPC within 2 % of the ideal NMPC on
-#: ``steps`` for all five seeds, but -20 % to +40 % on ``matlab-demo`` (its setpoints above
-#: the peak: the model's steady-state map at ``u -> 0``, never visited by the training
-#: records, decides the peak guard); ``--quick``, free runs 0.08-1.4 (its 3000-sample
-#: identification record is shorter than the window). NOT the default: it misses issue
-#: 10 item 2 on ``matlab-demo`` and in ``--quick``.
+#: ``w1 <= 2``). Measured: see :data:`CONTROL_PARAMS`.
 TANK_PARAMS = {"n_output_lags": 1, "n_input_lags": 1, "input_delay": 0,
                "input_tanks": ((275.0, 0.1),), "tank_length": 3000,
                "hidden_layer_size": 10, "activation": "tanh", "predict_increment": True,
                "loss": "one_step", "max_nfev": 200, "solver": "normal",
                "focus_region": (0.4, 18.5), "focus_weight": 100.0, "output_floor": 15.0}
+
+#: The NNMPC's prediction model: :data:`TANK_PARAMS`. Measured
+#: (``benchmarks/bench_control_model.py --recipes control``; data seeds 0-4, the seed-1
+#: test record, an AMD EPYC machine): default setting, free runs 0.015-0.028 NRMSE
+#: (seed 1: 0.104), 7-step errors below persistence's / 14, the NNMPC +0.3 % to +2.0 %
+#: of the ideal NMPC's IAE on ``steps`` and -17 % to +1.9 % on ``matlab-demo`` (below
+#: the ideal where the ideal chases the first setpoint, 22.83, above the plant's peak);
+#: ``--quick`` (25 000 long-hold samples), free runs 0.04-0.14, ``steps`` +0.01 % to
+#: +0.65 %, ``matlab-demo`` -39 % to -18 %. The block-mean recipe it replaced
+#: (:data:`BLOCK_PARAMS`) free-ran at 0.07-4.1 and was +3 % to +214 % on ``steps``.
+CONTROL_PARAMS = TANK_PARAMS
 
 #: Training records of :func:`fit_control_model` (each passed to ``IdentificationConfig``,
 #: concatenated as separate segments): MATLAB's 8000 samples (holds 5-20 s) and 50000
@@ -193,9 +202,9 @@ CONTROL_DATA = ({"n_samples": 8000, "seed": 0},
 def fit_control_model(train=None, *, random_state=0, **overrides):
     """The NNMPC's prediction model: :data:`CONTROL_PARAMS` on :data:`CONTROL_DATA`.
 
-    A model at the data's (the controller's) sample time whose block-averaged input
-    history carries the slow level ``h``, trained on the horizon's errors on records
-    that reach the control region (about 20 s on 2 cores).
+    A model at the data's (the controller's) sample time whose tank filter of the input
+    carries the slow level ``h``, trained on the one-step errors of records that reach
+    the control region (about 10 CPU s).
 
     Parameters
     ----------
@@ -211,7 +220,7 @@ def fit_control_model(train=None, *, random_state=0, **overrides):
     -------
     NARXModel
         The fitted model. ``u_past`` of :meth:`NARXModel.predict_horizon` must hold
-        ``n_input_history_`` (1002) inputs; the NNMPC keeps that history itself.
+        ``n_input_history_`` (3000) inputs; the NNMPC keeps that history itself.
     """
     if train is None:
         train = [generate_identification_data(IdentificationConfig(**c))

@@ -144,8 +144,8 @@ class Models:
     Parameters
     ----------
     nnmpc : {'control', 'paper', 'best'}, default='control'
-        The model of the NNMPC: ``'control'`` (0.2 s, block-averaged input memory,
-        trained on the horizon's errors on records that reach the control region),
+        The model of the NNMPC: ``'control'`` (0.2 s, a tank filter of the input as
+        its memory, trained on records that reach the control region),
         ``'paper'`` (the 4-7-1 network) or ``'best'`` (needs
         ``sample_time_multiple = 1``: the controller runs at the data's sample time).
     paper : NARXParams, default=cstrctl.narx.PAPER_PARAMS, random_state=0
