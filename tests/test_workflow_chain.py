@@ -321,16 +321,23 @@ def test_closed_loop_pages_name_the_nnmpc_model(validated):
     assert reports.nnmpc_model_line(result.config, {}) == ""
 
 
+def _described(input_blocks=None, input_tanks=None, loss="one_step", horizon=7):
+    return types.SimpleNamespace(dt_=0.2, input_blocks=input_blocks, input_filters=None,
+                                 input_tanks=input_tanks, loss=loss, horizon=horizon)
+
+
 @pytest.mark.parametrize(("name", "model", "says", "not_says"), [
-    ("control", types.SimpleNamespace(dt_=0.2, input_blocks=(20, 50), loss="k_step",
-                                      horizon=25),
-     ["sample time (0.2 s), its input block means", "1..25-step prediction errors",
-      "input holds up to 100 s"], ["chosen in the configuration"]),
-    ("control", types.SimpleNamespace(dt_=0.2, input_blocks=None, loss="one_step",
-                                      horizon=7),
+    ("control", _described(input_tanks=((275.0, 0.1),)),
+     ["sample time (0.2 s) and its tank filter of the input, the level's own mass balance",
+      "input holds up to 100 s"], ["block means", "step prediction errors",
+                                   "chosen in the configuration"]),
+    ("control", _described(input_blocks=(20, 50), loss="k_step", horizon=25),
+     ["sample time (0.2 s), its input memory (block means", "1..25-step prediction errors",
+      "input holds up to 100 s"], ["chosen in the configuration", "tank"]),
+    ("control", _described(),
      ["It runs at the controller's sample time (0.2 s). Its records"],
      ["block means", "step prediction errors"]),
-    ("paper", types.SimpleNamespace(dt_=0.2, input_blocks=None, loss="one_step", horizon=7),
+    ("paper", _described(),
      ["It is chosen in the configuration ([models] nnmpc = 'paper')"], ["long-hold"]),
 ])
 def test_why_says_what_the_model_is(name, model, says, not_says):
@@ -339,3 +346,20 @@ def test_why_says_what_the_model_is(name, model, says, not_says):
     text = _why(name, model, RunConfig())
     assert all(s in text for s in says), text
     assert not any(s in text for s in not_says), text
+
+
+@pytest.mark.parametrize(("params", "memory"), [
+    ({"input_tanks": ((275.0, 0.1),), "tank_length": 400}, "1 tank filter"),
+    ({"input_tanks": ((50.0, 0.1), (100.0, 0.0)), "tank_length": 400}, "2 tank filters"),
+    ({"input_blocks": (3, 10)}, "3 block means"),
+    ({"input_filters": (20.0,), "filter_length": 100}, "1 low-pass filter"),
+    ({"input_blocks": (2, 5), "input_tanks": ((50.0, 0.1),), "tank_length": 400},
+     "2 block means + 1 tank filter"),
+])
+def test_the_structure_names_each_input_memory(params, memory):
+    from cstrctl.reports._identification import structure_cell
+
+    model = NARXModel(n_output_lags=1, n_input_lags=1, hidden_layer_size=3, **params)
+    n_memory = sum(int(p.split()[0]) for p in memory.split(" + "))
+    assert structure_cell(model) == \
+        f"{2 + n_memory}-3-1, na=1 nb=1 nk=0 + {memory}, one_step loss"

@@ -14,6 +14,7 @@ import functools
 import textwrap
 import types
 
+from cstrctl.narx._embedding import block_lengths
 from cstrctl.reports._pages import PAGE_SIZE, table_figure, text_figure
 
 __all__ = ["correlation_n_samples", "correlation_verdict", "identification_pages",
@@ -35,11 +36,10 @@ def structure_text(name, model):
     str
         E.g. ``'paper: 4-7-1 NARX (na=2, nb=2, nk=0, dt=0.2 s), one_step loss'``.
     """
-    blocks = (f", {model.n_network_inputs - model.n_output_lags - model.n_input_lags} "
-              "input block means" if model.input_blocks is not None else "")
+    memory = "".join(f", {part}" for part in _input_memory(model))
     return (f"{name}: {model.n_network_inputs}-{model.hidden_layer_size}-1 NARX "
             f"(na={model.n_output_lags}, nb={model.n_input_lags}, nk={model.input_delay}"
-            f"{blocks}, dt={model.dt_:g} s), {model.loss} loss")
+            f"{memory}, dt={model.dt_:g} s), {model.loss} loss")
 
 
 _KINDS = (("one_step", "one-step-ahead (figures 4-5)"), ("k_step", "k-step-ahead"),
@@ -144,12 +144,19 @@ def structure_cell(model):
     Returns
     -------
     str
-        E.g. ``'24-7-1, na=2 nb=2 nk=0 + 20 block means, k_step loss'``.
+        E.g. ``'3-10-1, na=1 nb=1 nk=0 + 1 tank filter, one_step loss'``.
     """
-    n_blocks = model.n_network_inputs - model.n_output_lags - model.n_input_lags
+    memory = "".join(f" + {part}" for part in _input_memory(model))
     return (f"{model.n_network_inputs}-{model.hidden_layer_size}-1, na={model.n_output_lags} "
-            f"nb={model.n_input_lags} nk={model.input_delay}"
-            + (f" + {n_blocks} block means" if n_blocks else "") + f", {model.loss} loss")
+            f"nb={model.n_input_lags} nk={model.input_delay}{memory}, {model.loss} loss")
+
+
+def _input_memory(model):
+    """The model's input memory besides its lags, e.g. ``['1 tank filter']``."""
+    counts = ((len(block_lengths(model._blocks())), "block mean"),
+              (len(model.input_filters or ()), "low-pass filter"),
+              (len(model.input_tanks or ()), "tank filter"))
+    return [f"{n} {what}{'s' if n > 1 else ''}" for n, what in counts if n]
 
 
 def _noisy_tests(result, name):
@@ -219,9 +226,12 @@ def identification_tables(report, result):
 def _why(name, model, config):
     """Why the NNMPC predicts with `model`, from what it is (docs/design.md section 8)."""
     parts = [f"it runs at the controller's sample time ({model.dt_:g} s)"]
-    if model.input_blocks is not None:
-        parts.append("its input block means carry the slow level h (a function of the "
-                     "input history alone)")
+    if model.input_tanks is not None:
+        parts.append("its tank filter of the input, the level's own mass balance, carries "
+                     "the slow level h (a function of the input history alone)")
+    elif model.input_blocks is not None or model.input_filters is not None:
+        parts.append("its input memory (block means or low-pass filters) carries the slow "
+                     "level h (a function of the input history alone)")
     if model.loss == "k_step":
         parts.append(f"it is trained on the 1..{model.horizon}-step prediction errors")
     elif model.loss == "free_run":
