@@ -677,10 +677,12 @@ def test_control_preset_uses_its_parameters(record):
 
     u, y = record
     part = IODataset(u=np.tile(u, 4), y=np.tile(y, 4), dt=0.2)  # 2400 samples each
-    model = fit_control_model([part, part], max_nfev=3, multistep_max_nfev=2,
-                              input_blocks=(4, 50))
+    model = fit_control_model([part, part], max_nfev=3, input_tanks=((50.0, 0.1),),
+                              tank_length=200, output_floor=None)
     assert model.dt_ == pytest.approx(0.2)
-    assert model.n_input_history_ == 2 + 200
+    assert model.n_input_history_ == 200
     assert model.n_train_samples_ == 4800
-    assert {k: model.get_params()[k] for k in ("predict_increment", "loss", "horizon")} == {
-        k: CONTROL_PARAMS[k] for k in ("predict_increment", "loss", "horizon")}
+    with pytest.raises(ValueError, match=r"no training row: max_lag = 3000 .*longest 2400"):
+        fit_control_model([part, part], max_nfev=3)     # the preset's 600-s window
+    kept = ("predict_increment", "loss", "hidden_layer_size", "focus_region")
+    assert {k: model.get_params()[k] for k in kept} == {k: CONTROL_PARAMS[k] for k in kept}

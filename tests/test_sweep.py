@@ -37,7 +37,8 @@ SHORT = {"scenarios": {"duration": 10.0}}
 QUICK_MODEL = {"scenarios": {"duration": 10.0}, "data": {"n_samples": 2000},
                "control_data": {"n_samples": 6000}, "test_data": {"n_samples": 2000},
                "validation": {"max_lag": 5},
-               "models": {"control": {"max_nfev": 5, "multistep_max_nfev": 3}}}
+               "models": {"control": {"max_nfev": 5, "input_tanks": [[50.0, 0.1]],
+                                      "tank_length": 200}}}
 CHEAP = {"controller": ["pi", "open-loop"], "scenario": ["steps", "disturbance"],
          "seed": [0, 1], "noise_std": [0.0, 0.02], "mismatch": [{}, {"k1": 1.1, "w2": 0.9}]}
 

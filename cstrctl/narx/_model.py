@@ -484,6 +484,12 @@ class NARXModel(BaseEstimator):
         rows_t = np.arange(max_lag, y.size)
         keep = rows_t - seg[0][rows_t] >= max_lag
         X, target, rows_t = X[keep], target[keep], rows_t[keep]
+        if not np.any(rows_t < n_tr):
+            raise ValueError(
+                f"no training row: max_lag = {max_lag} samples at the model sample time "
+                f"exceeds every segment of the training records (longest "
+                f"{int(np.max(np.arange(y.size) - seg[0])) + 1} samples after resampling "
+                f"by {m}); give longer records or a shorter input memory.")
         transform, skip = self._structure()
         if skip is not None:
             target = target - X @ skip
