@@ -309,17 +309,32 @@ def test_the_nnmpc_holds_every_reachable_setpoint(control_model, mismatch):
                                                ("falling-branch", 0.0, 0), ("steps", 0.05, 1),
                                                ("disturbance", 0.05, 2)])
 def test_the_nnmpc_guard_never_acts_on_the_nominal_plant(control_model, name, sigma, seed):
-    # nothing is unreachable on the nominal scenarios: the default guard changes no input
-    # (its peak on the operating branch of the model's map: the control model's map has
-    # a spurious maximum at u = 0, which capped the input at 0 on `steps`)
+    # the default guard limits only setpoints the nominal plant cannot hold (matlab-demo's
+    # above the peak), and where every setpoint is reachable it changes no input (its peak
+    # on the operating branch of the model's map: a block-mean model's map had a spurious
+    # maximum at u = 0, which capped the input at 0 on `steps`)
     from cstrctl.scenarios import noise_scenarios, scenario
     sc = (scenario(name) if sigma == 0.0
           else noise_scenarios(name, levels=(sigma,), seeds=(seed,))[0])
     on = NNMPC(control_model)
+    limited = []                         # the setpoints of the steps the guard limited
+    step = on.step
+
+    def recording_step(y, r, **kwargs):
+        before = on.n_setpoint_limited
+        u = step(y, r, **kwargs)
+        if on.n_setpoint_limited > before:
+            limited.append(r)
+        return u
+
+    on.step = recording_step
     a = run_closed_loop(CSTR(), on, sc)
     b = run_closed_loop(CSTR(), NNMPC(control_model, NNMPCConfig(peak_margin=None)), sc)
-    assert on.n_setpoint_limited == 0
-    np.testing.assert_array_equal(a.u, b.u)
+    peak = CSTR().peak().Cb
+    assert all(r > peak for r in limited), (min(limited), peak)
+    if np.all(sc.reference_signal() <= peak):
+        assert limited == []
+        np.testing.assert_array_equal(a.u, b.u)
 
 
 TRAPS = [{"Cb1": 0.9}, {"Cb1": 0.85}, {"k1": 1.1, "Cb1": 0.95, "w2": 0.9}]

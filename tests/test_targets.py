@@ -1,6 +1,6 @@
 """Issue 5's closed-loop targets for the NNMPC on its default model, against the ideal NMPC.
 
-Slow (the control model takes about 20 s to fit); CI runs it. Solve times are measured by
+Slow (the control model takes about 10 CPU s to fit); CI runs it. Solve times are measured by
 ``cstrctl bench`` / ``benchmarks/bench_controllers.py``, not here.
 """
 
@@ -17,12 +17,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("name", [
     pytest.param("steps", marks=pytest.mark.xfail(
-        strict=False, reason="IAE 48.67 vs the ideal's 47.29 (+2.9 %) since the NNMPC's "
-        "Kalman estimate (47.62 with 'none'): issue 14 item 5")),
-    pytest.param("matlab-demo", marks=pytest.mark.xfail(
-        strict=False, reason="the control recipe's fit depends on the CPU's round-off "
-        "(issue 10 item 2): IAE 44.16 (+0.4 %) on the last session's machine, 45.42 "
-        "(+3.2 %) on an AMD EPYC with OpenBLAS' Haswell kernels"))])
+        strict=False, reason="IAE 47.54 vs the ideal's 47.29 (+0.5 %) holds, but the "
+        "NNMPC ends the segment at 18.5 0.0117 off (> 0.01; the ideal settles)")),
+    "matlab-demo"])
 def test_nnmpc_is_close_to_the_ideal_nmpc(control_model, name):
     plant = CSTR()
     sc = scenario(name)
