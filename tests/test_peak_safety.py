@@ -267,17 +267,10 @@ def _label(m):
     return ",".join(f"{k}x{v:g}" for k, v in m.items()) or "nominal"
 
 
-#: The NNMPC's misses where the true peak falls below its model's (w1 1.9, 21.96): it
-#: holds the reachable setpoint just below the true peak on the falling branch, the
-#: input creeping up, until its guard's limit (the model's peak plus the disturbance
-#: estimate, which falls with the creep) drops below the setpoint and caps the input at
-#: 1.9 shortly before the segment ends, the output falling with it. Not pinned on a
-#: bound; the offsets are those of the control model fitted by ``control_model``.
-_NNMPC_LOW_PEAK = "true peak below the model's: held on the falling branch, then capped at 1.9"
-_NNMPC_PEAK_MISSES = {
-    _label({"Cb1": 0.9}): f"{_NNMPC_LOW_PEAK}: offset 0.127 at 19.07",
-    _label({"Cb1": 0.85}): f"{_NNMPC_LOW_PEAK}: offset 0.249 at 17.82",
-}
+#: The NNMPC's misses on PEAK_MISMATCHES: none with the tank control model (the block-mean
+#: model it replaced held Cb1 x0.9's and x0.85's reachable setpoint just below the true
+#: peak on the falling branch until its guard capped the input, 0.127 and 0.249 off).
+_NNMPC_PEAK_MISSES = {}
 
 
 def _nnmpc_param(mismatch, misses):
@@ -386,18 +379,14 @@ def test_the_ideal_nmpc_is_not_trapped_either(mismatch):
     assert m.n_failed == 0
 
 
-#: The NNMPC's known misses on the family (numbers from the control model of
-#: ``control_model``; its map's peak on the operating branch is at w1 1.9, 21.96): where
-#: the true peak is lower (Cb1 x0.8: 16.67 at 1.12; the combined member: 16.37 at 1.04)
-#: it holds the reachable setpoint just below it on the falling branch until its guard
-#: caps the input at 1.9 near the segment's end (not pinned on a bound); Cb1 x1.2 and
-#: the last combined member are never limited but end 0.03 off 20.0 after the step
-#: down from a raised peak (item 3, not the guard).
+#: The NNMPC's known misses on the family (the control model of ``control_model``): where
+#: the true peak is far lower (the combined member: 16.37 at w1 1.04) it ends the
+#: reachable setpoint 16.27 0.036 off; where it is raised (the last combined member: 27.0
+#: at 2.22) it ends the reachable 26.89 0.443 off, short of a setpoint 0.1 below the
+#: peak (not pinned on a bound in either).
 _NNMPC_MISSES = {
-    _label(FAMILY[4]): f"{_NNMPC_LOW_PEAK}: offset 0.219 at 16.57",
-    _label(FAMILY[10]): f"{_NNMPC_LOW_PEAK}: offset 1.016 at 16.27 (true peak input 1.04)",
-    _label(FAMILY[7]): "not limited; 0.028 off 20.0 after the step down from 26.56",
-    _label(FAMILY[13]): "not limited; 0.030 off 20.0 after the step down from 26.89",
+    _label(FAMILY[10]): "offset 0.036 at 16.27 (true peak 16.37 at w1 1.04)",
+    _label(FAMILY[13]): "offset 0.443 at 26.89 (true peak 27.0 at w1 2.22)",
 }
 
 

@@ -5,8 +5,8 @@ model and data settings) and three other parameter sets with the same settings: 
 control model is fitted as ``cstrctl run`` fits it, and the NNMPC and the ideal NMPC run
 the named scenarios the example runs (``steps``, ``near-peak``), placed inside each
 plant's reachable range. Target (issue 12, item 5): the NNMPC within 2 % of the ideal's
-IAE with no failed step. It is missed today: every case is an xfail whose comment carries
-the measured numbers, so a fix shows up as XPASS.
+IAE with no failed step. It is met on `steps` for two of the plants; the other cases are
+xfails whose reasons carry the measured numbers, so a fix shows up as XPASS.
 """
 
 import pathlib
@@ -35,17 +35,26 @@ PLANTS = {"readme": README_TABLE["plant"],
 TOLERANCE = 0.02
 
 
-#: Measured (NNMPC IAE / ideal NMPC IAE, failed NNMPC steps), 2026-12-16, after the NNMPC's
-#: Kalman estimate and the one-BLAS-thread fits: readme steps 49.45 / 46.81 (+5.6 %, 0),
-#: near-peak 1.087 / 0.448 (x2.4, 0); p4 steps 88.5 / 46.8 (x1.9, 0), near-peak 0.587 /
-#: 0.446 (x1.3, 0). Earlier the same day (estimate 'none', threaded BLAS): readme +2.3 % /
-#: x3.2, p2 +2.1 % (2 failed) / x13 (41), p3 x2.5 / x97 (6), p4 +1.2 % / x2.8. The control
-#: model's fit is that sensitive to its data and round-off (issue 10 item 2), so the target
-#: is a known miss, recorded, not asserted: an unexpected pass shows as XPASS.
-MISSED = pytest.mark.xfail(strict=False, reason="issue 12 item 5: the NNMPC within 2 % of "
-                           "the ideal NMPC on own plants is missed (numbers above)")
-CASES = [pytest.param(plant, name, id=f"{plant}-{name}", marks=[MISSED])
-         for plant in PLANTS for name in README_TABLE["scenarios"]["names"]]
+#: The misses, measured with the tank control model (NNMPC IAE / ideal NMPC IAE, failed
+#: NNMPC steps, overshoot %), 2026-12-22: readme near-peak 0.545 / 0.448 (+22 %, 0, 1.5 vs
+#: 0.8), p2 near-peak 0.575 / 0.436 (+32 %, 0), p3 steps 92.1 / 60.0 (+54 %, 0, 44.5 vs
+#: 0.4), p3 near-peak 0.534 / 0.506 (+5.4 %, 0), p4 steps 47.88 / 46.81 (+2.3 %, 0), p4
+#: near-peak 0.479 / 0.446 (+7.6 %, 0). Met: readme steps +1.7 %, p2 steps +1.6 %. (The
+#: block-mean model before: readme steps +5.6 %, near-peak x2.4, p4 steps x1.9.) A fix
+#: shows up as XPASS.
+MISSES = {("readme", "near-peak"): "+22 %", ("p2", "near-peak"): "+32 %",
+          ("p3", "steps"): "+54 %, overshoot 44 %", ("p3", "near-peak"): "+5.4 %",
+          ("p4", "steps"): "+2.3 %", ("p4", "near-peak"): "+7.6 %"}
+
+
+def _case(plant, name):
+    marks = ([pytest.mark.xfail(strict=False, reason=f"issue 12 item 5 missed: NNMPC "
+                                f"{MISSES[plant, name]} of the ideal NMPC's IAE")]
+             if (plant, name) in MISSES else [])
+    return pytest.param(plant, name, id=f"{plant}-{name}", marks=marks)
+
+
+CASES = [_case(plant, name) for plant in PLANTS for name in README_TABLE["scenarios"]["names"]]
 
 
 @pytest.fixture(scope="module")
@@ -83,19 +92,12 @@ def test_nnmpc_within_two_percent_of_the_ideal_nmpc(fitted, plant_name, scenario
 def test_readme_plant_steps_no_longer_fail(fitted):
     """What the placed references fixed (not the target): before, `steps` kept 21.4764
     on a plant resting at 21.82 and the NNMPC failed 15 steps at IAE 48.2 vs 38.9 (+24 %);
-    now no step fails and `steps` is within 10 % (measured +5.6 %). The 10 % holds on one
-    CPU and not on another (the control recipe's fit follows the BLAS kernels' round-off,
-    issue 10 item 2), so that part alone is an expected failure where it misses."""
+    now no step fails and `steps` is within 10 % (measured +1.7 %)."""
     config, plant, factories = fitted("readme")
-    gaps = {}
     for name in README_TABLE["scenarios"]["names"]:
         sc = stages.make_scenarios(config, plant)[name]
         nnmpc = run_closed_loop(plant, factories["nnmpc"](), sc).metrics()
         ideal = run_closed_loop(plant, factories["nmpc"](), sc).metrics()
         assert nnmpc.n_failed == 0, name
-        gaps[name] = (nnmpc.iae, ideal.iae)
-    nnmpc_iae, ideal_iae = gaps["steps"]
-    if nnmpc_iae > 1.10 * ideal_iae:
-        pytest.xfail(f"README's plant `steps`: NNMPC {nnmpc_iae:.2f} vs the ideal's "
-                     f"{ideal_iae:.2f} (+5.6 % on the last session's machine, +93 % on an "
-                     "AMD EPYC with OpenBLAS' Haswell kernels): issue 10 item 2")
+        if name == "steps":
+            assert nnmpc.iae <= 1.10 * ideal.iae, (nnmpc.iae, ideal.iae)
