@@ -19,7 +19,13 @@ from cstrctl.narx._embedding import (
     tank_coefficients,
     tank_features,
 )
-from cstrctl.narx._kernel import _tank_past, horizon_kernel, tank_past_kernel
+from cstrctl.narx._kernel import (
+    _tank_advance,
+    _tank_windows,
+    horizon_kernel,
+    tank_advance_kernel,
+    tank_windows_kernel,
+)
 from cstrctl.testing import assert_gradient_matches_finite_differences
 
 # the small fits stop at their evaluation budget on purpose
@@ -182,22 +188,27 @@ def test_tank_compiled_and_numpy_paths_agree(tanked):
         # the past part: the compiled loops are their interpreted source
         tb, tc = tank_coefficients(_check_tanks(TANKS, LENGTH))
         u_ext = np.ascontiguousarray(u[k - LENGTH:k])
-        np.testing.assert_array_equal(
-            tank_past_kernel()(u_ext, LENGTH, 0, LENGTH, 9, tb, tc),
-            _tank_past(u_ext, LENGTH, 0, LENGTH, 9, tb, tc))
+        np.testing.assert_array_equal(tank_windows_kernel()(u_ext, 1, 10, LENGTH, tb, tc),
+                                      _tank_windows(u_ext, 1, 10, LENGTH, tb, tc))
+        S = _tank_windows(u_ext, 1, 10, LENGTH, tb, tc)
+        for first_open in (0, 3):
+            np.testing.assert_array_equal(
+                tank_advance_kernel()(S, 0.7, first_open, tb, tc),
+                _tank_advance(S, 0.7, first_open, tb, tc))
 
 
-def test_tank_numpy_past_equals_the_kernel_source(tanked, monkeypatch):
+@pytest.mark.parametrize(("a", "b"), [(1, 8), (5, 6), (1, LENGTH), (30, 45)])
+def test_tank_numpy_windows_equal_the_kernel_source(tanked, monkeypatch, a, b):
     from cstrctl.narx import _horizon
-    u, y = _tank_record(4)
-    k = 500
-    compiled = tanked.prepare_horizon(y[:k + 1], u[:k], 7).S_tank
-    monkeypatch.setattr(_horizon, "tank_past_kernel", lambda: None)
-    numpy = tanked.prepare_horizon(y[:k + 1], u[:k], 7).S_tank
+    u, _ = _tank_record(4)
     tb, tc = tank_coefficients(_check_tanks(TANKS, LENGTH))
-    source = _tank_past(np.ascontiguousarray(u[k - LENGTH:k]), LENGTH, 0, LENGTH, 7, tb, tc)
+    u_ext = np.ascontiguousarray(u[500 - LENGTH:500])
+    compiled = _horizon._tank_windows(u_ext, a, b, LENGTH, tb, tc)
+    monkeypatch.setattr(_horizon, "tank_windows_kernel", lambda: None)
+    numpy = _horizon._tank_windows(u_ext, a, b, LENGTH, tb, tc)
+    source = _tank_windows(u_ext, a, b, LENGTH, tb, tc)
     np.testing.assert_array_equal(numpy, source)
-    np.testing.assert_allclose(compiled, source, rtol=1e-15)
+    np.testing.assert_array_equal(compiled, source)
 
 
 def test_tank_save_load_round_trip_is_exact(tmp_path, tanked):

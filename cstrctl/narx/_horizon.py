@@ -8,7 +8,9 @@ An optimiser evaluates many plans from the same past, so the work is split in tw
 - :func:`prepare_horizon` (:meth:`NARXModel.prepare_horizon`), once per controller
   step: checks the histories and computes what the past alone decides, the past inputs'
   part of every hidden pre-activation and of the linear term over the horizon (with the
-  control model's 1002 raw input lags, most of the cost of a prediction);
+  control model's 1002 raw input lags, most of the cost of a prediction), and the tank
+  filters' contents after the past inputs, carried from the last call when the history
+  moved on by one sample (:class:`TankWindows`);
 - :meth:`HorizonContext.predict`, once per plan: adds the planned inputs' part (at most
   ``N - input_delay`` lags of each row) and runs the recursion and its Jacobian, compiled
   by numba where it is installed (:mod:`cstrctl.narx._kernel`), in numpy otherwise.
@@ -23,9 +25,10 @@ from __future__ import annotations
 import numpy as np
 
 from cstrctl.narx._embedding import _raw_span, block_matrix, tank_coefficients, tank_step
-from cstrctl.narx._kernel import horizon_kernel, tank_past_kernel
+from cstrctl.narx._kernel import horizon_kernel, tank_advance_kernel, tank_windows_kernel
 
-__all__ = ["HorizonContext", "predict_horizon", "prepare_horizon"]
+__all__ = ["TANK_WINDOWS_AHEAD", "HorizonContext", "TankWindows", "predict_horizon",
+           "prepare_horizon"]
 
 
 def predict_horizon(model, y_past, u_past, u_future):
@@ -100,29 +103,121 @@ def prepare_horizon(model, y_past, u_past, n_future):
     past = u_ext[past_idx] @ cache["Aul"]
     Z_past = past[:, :-1] + cache["a"]
     C_past = past[:, -1] + cache["c"]
-    S_tank = _tank_past(cache, u_past, N)
+    S_tank = _tank_rows(cache, u_past, N)
     return HorizonContext(cache, maps, y_past[-na:].copy(), Z_past, C_past, S_tank)
 
 
-def _tank_past(cache, u_past, N):
-    """Tank contents of each row after its past inputs, ``(N, n_tanks)`` (compiled when
-    numba is installed; the numpy loop is the same arithmetic)."""
-    tb, tc, L, nk = cache["tb"], cache["tc"], cache["tank_length"], cache["nk"]
-    if not L:
+def _tank_rows(cache, u_past, N):
+    """Tank contents of each row after its past inputs, ``(N, n_tanks)``."""
+    windows = cache["tank_windows"]
+    if windows is None:
         return np.zeros((N, 0))
-    p = nk + L
-    u_ext = np.ascontiguousarray(u_past[-p:])
-    kernel = tank_past_kernel()
+    return windows.rows(np.ascontiguousarray(u_past[-(cache["nk"] + windows.length):]), N)
+
+
+#: Windows computed ahead when a controller's next step needs a window its carried
+#: tank contents lack: one pass over the window's ``tank_length`` inputs serves that many
+#: later steps (:class:`TankWindows`).
+TANK_WINDOWS_AHEAD = 256
+
+
+class TankWindows:
+    """The horizon rows' tank contents after their past inputs, carried between calls.
+
+    Row ``i`` of a horizon reads the window of the ``tank_length`` raw inputs that ends
+    at its newest lag, restarted at the steady state of the window's oldest input (the
+    feature's definition, :func:`cstrctl.narx._embedding.tank_features`); with ``p =
+    input_delay + tank_length`` past inputs ``u_ext``, its past part is the window that
+    starts at ``u_ext[1 + i]`` run up to the newest past input. Computed from scratch
+    that is ``N`` runs of ``tank_length`` square roots per call. A controller's next
+    call reads the same inputs shifted by one sample: window ``1 + i`` then is the
+    previous call's window ``2 + i`` with the new input added (the same arithmetic, so
+    the same bits), and only windows never computed before must run from scratch, a
+    block of :data:`TANK_WINDOWS_AHEAD` at a time in one pass over their inputs.
+
+    The carried state is the last call's inputs and contents: a call with the same
+    inputs (the NNMPC's estimate after its solve) or the same shifted by one sample
+    reuses them, any other starts afresh; so the contents never depend on the calls'
+    history, only their cost does. One state per model; a call reads and replaces it
+    whole, so concurrent callers get correct contents.
+
+    Parameters
+    ----------
+    input_delay, tank_length : int
+        ``nk`` and ``L`` of the model.
+    tb, tc : ndarray, shape (n_tanks,)
+        :func:`cstrctl.narx._embedding.tank_coefficients`.
+    """
+
+    __slots__ = ("_state", "length", "nk", "tb", "tc")
+
+    def __init__(self, input_delay, tank_length, tb, tc):
+        self.nk, self.length = int(input_delay), int(tank_length)
+        self.tb, self.tc = tb, tc
+        self._state = None
+
+    def rows(self, u_ext, N):
+        """Each row's tank contents after its past inputs.
+
+        Parameters
+        ----------
+        u_ext : ndarray, shape (input_delay + tank_length,)
+            The past inputs, most recent last (read, not kept).
+        N : int
+            Rows of the horizon, at most ``input_delay + tank_length - 1``.
+
+        Returns
+        -------
+        ndarray, shape (N, n_tanks)
+            Row ``i``: the contents of the window that starts at ``u_ext[1 + i]``.
+        """
+        state = self._state  # read once: another caller may replace it meanwhile
+        known, fresh = None, True
+        new = u_ext.tobytes()  # compared bit for bit: bytes compare in one memcmp
+        if state is not None:
+            key, contents = state
+            if new == key:
+                known, fresh = contents, False
+            elif new[:-u_ext.itemsize] == key[u_ext.itemsize:]:
+                known, fresh = self._advance(contents, u_ext[-1]), False
+        if known is None:
+            known = np.zeros((0, self.tb.size))
+        n = known.shape[0]
+        if n < N:
+            # a fresh history computes its own rows; a history that moves on computes the
+            # windows of the coming steps with them
+            stop = 1 + N if fresh else min(u_ext.size, 1 + N + TANK_WINDOWS_AHEAD)
+            known = np.concatenate([known, _tank_windows(u_ext, 1 + n, stop, self.length,
+                                                         self.tb, self.tc)])
+        self._state = (new, known)
+        return known[:N]
+
+    def _advance(self, contents, u_new):
+        """The contents of the windows one sample later: window ``j`` is the last call's
+        ``j + 1`` with `u_new` added, unless that window held its ``tank_length`` inputs
+        already (``j < input_delay``: it ended before the newest past input); compiled
+        when numba is installed (:func:`cstrctl.narx._kernel._tank_advance`)."""
+        first_open = max(self.nk - 1, 0)  # row r holds window j = r + 1
+        kernel = tank_advance_kernel()
+        if kernel is not None:
+            return kernel(contents, float(u_new), first_open, self.tb, self.tc)
+        moved = contents[1:].copy()
+        moved[first_open:] = tank_step(moved[first_open:], u_new, self.tb, self.tc)
+        return moved
+
+
+def _tank_windows(u_ext, a, b, L, tb, tc):
+    """The windows ``a <= j < b`` of :func:`cstrctl.narx._kernel._tank_windows`: compiled
+    when numba is installed, else the same arithmetic over slices of windows in numpy
+    (one vectorised step per input, not per window)."""
+    kernel = tank_windows_kernel()
     if kernel is not None:
-        return kernel(u_ext, p, nk, L, N, tb, tc)
-    rows = np.arange(N)
-    first = p - nk + rows - (L - 1)  # each row's oldest input
-    last = np.minimum(p, p - nk + rows + 1)  # one past its newest past input
-    z = ((u_ext[first][:, None] + tc) / tb) ** 2
-    for idx in range(int(first.min()), p):
-        inside = ((first <= idx) & (idx < last))[:, None]
-        z = np.where(inside, tank_step(z, u_ext[idx], tb, tc), z)
-    return z
+        return kernel(u_ext, a, b, L, tb, tc)
+    Z = ((u_ext[a:b, None] + tc) / tb) ** 2
+    for idx in range(a, u_ext.size):
+        open_ = slice(max(a, idx - L + 1) - a, min(b, idx + 1) - a)
+        Z[open_] = tank_step(Z[open_], u_ext[idx], tb, tc)
+    return Z
 
 
 class HorizonContext:
@@ -320,6 +415,7 @@ def _build_cache(model):
              "logistic": net.activation == "logistic",
              "history": nk + _raw_span(nb, blocks, filters, tanks),
              "tank_length": tanks[1] if tanks else 0, "tb": tb, "tc": tc,
+             "tank_windows": TankWindows(nk, tanks[1], tb, tc) if tanks else None,
              "At": np.ascontiguousarray(A[n_lin:]), "lt": lin[n_lin:].copy(),
              "maps": {}}
     model.__dict__["_horizon_cache"] = cache

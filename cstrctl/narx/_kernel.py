@@ -8,6 +8,12 @@ overhead (some 60 calls on tiny arrays) rather than arithmetic: about 55 us per 
 numpy against 5 us compiled, call included, and an NNMPC step predicts two to four plans
 (the step times: ``benchmarks/bench_nnmpc_speed.py``). The compiled code is bit-identical to
 this source run by Python, and equals the numpy path to round-off (tests/test_kernels.py).
+
+The tank filters' past part (:func:`_tank_windows`, :func:`_tank_advance`; carried from
+call to call by :class:`cstrctl.narx._horizon.TankWindows`) is compiled for the same
+reason and because its windows are long (3000 inputs for ``TANK_PARAMS``): the compiled
+loops advance many windows together, so their square roots run side by side; they equal
+their numpy twins bit for bit (tests/test_tank_windows.py).
 """
 
 from __future__ import annotations
@@ -18,28 +24,65 @@ import numpy as np
 
 from cstrctl._compiled import compiled
 
-__all__ = ["horizon_kernel", "tank_past_kernel"]
+__all__ = ["horizon_kernel", "tank_advance_kernel", "tank_windows_kernel"]
 
 
-def _tank_past(u_ext, p, nk, L, N, tb, tc):
-    """Tank contents of each horizon row after its window's past inputs (plain loops).
+def _tank_windows(u_ext, a, b, L, tb, tc):
+    """Tank contents of the windows that start at ``u_ext[a], ..., u_ext[b-1]`` (loops).
 
-    Row ``i``'s window holds raw lags ``l = L-1, ..., 0`` (oldest first) of
-    ``u_ext[p - nk + i - l]``; the entries with index ``>= p`` are planned inputs, left
-    to the recursion. Each tank starts at the steady state of the oldest input and
-    takes :func:`cstrctl.narx._embedding.tank_step` per past input.
+    Window ``j`` holds ``u_ext[j : min(p, j + L)]`` (``p = u_ext.size``, oldest first):
+    each tank starts at the steady state ``((u_ext[j] + c) / b)**2`` of its oldest input
+    and takes :func:`cstrctl.narx._embedding.tank_step` per input. The windows advance
+    together, one input at a time, so that their independent recursions run side by side
+    (the inner loop, over a contiguous slice of the open windows, is vectorised) instead
+    of one after the other, each waiting for its square roots. Window ``1 + i`` of the
+    last ``nk + L`` past inputs is row ``i``'s past part of a horizon.
+
+    Returns
+    -------
+    ndarray, shape (b - a, n_tanks)
     """
+    p = u_ext.size
     nt = tb.size
-    S = np.empty((N, nt))
-    for i in range(N):
-        first = p - nk + i - (L - 1)  # index of the oldest input
-        last = min(p, p - nk + i + 1)  # one past the newest past input
-        for t in range(nt):
-            z = ((u_ext[first] + tc[t]) / tb[t]) ** 2
-            for idx in range(first, last):
-                z = z + ((u_ext[idx] + tc[t]) - tb[t] * math.sqrt(max(z, 0.0)))
-            S[i, t] = z
+    n = b - a
+    Z = np.empty((nt, n))
+    for t in range(nt):
+        b_t = tb[t]
+        for j in range(n):
+            Z[t, j] = ((u_ext[a + j] + tc[t]) / b_t) ** 2
+        for idx in range(a, p):
+            # the windows open at idx: started by then and not yet past their L inputs
+            open_ = Z[t, max(a, idx - L + 1) - a:min(b, idx + 1) - a]
+            u = u_ext[idx] + tc[t]
+            for j in range(open_.size):
+                z = open_[j]
+                open_[j] = z + (u - b_t * math.sqrt(max(z, 0.0)))
+    S = np.empty((n, nt))
+    for t in range(nt):
+        for j in range(n):
+            S[j, t] = Z[t, j]
     return S
+
+
+def _tank_advance(contents, u_new, first_open, tb, tc):
+    """Tank windows one sample later (loops): window ``j`` is window ``j + 1`` of
+    `contents` (row ``r`` holds window ``r + 1``), with `u_new` added from row
+    `first_open` on (:func:`cstrctl.narx._embedding.tank_step`; the rows before it held
+    their whole window already).
+
+    Returns
+    -------
+    ndarray, shape (n - 1, n_tanks)
+    """
+    n, nt = contents.shape
+    out = np.empty((max(n - 1, 0), nt))
+    for r in range(n - 1):
+        for t in range(nt):
+            z = contents[r + 1, t]
+            if r >= first_open:
+                z = z + ((u_new + tc[t]) - tb[t] * math.sqrt(max(z, 0.0)))
+            out[r, t] = z
+    return out
 
 
 def _recursion(y_start, Z_past, C_past, u_future, Ay, Au, ly, lu, v, nk, K, logistic,
@@ -148,12 +191,23 @@ def horizon_kernel():
     return compiled(_recursion)
 
 
-def tank_past_kernel():
-    """The compiled past part of the tank filters over a horizon, or None without numba.
+def tank_windows_kernel():
+    """The compiled tank windows of :func:`_tank_windows`, or None without numba.
 
     Returns
     -------
     callable or None
-        ``kernel(u_ext, p, nk, L, N, tb, tc) -> S`` (N, n_tanks), see :func:`_tank_past`.
+        ``kernel(u_ext, a, b, L, tb, tc) -> S`` (b - a, n_tanks).
     """
-    return compiled(_tank_past)
+    return compiled(_tank_windows)
+
+
+def tank_advance_kernel():
+    """The compiled :func:`_tank_advance`, or None without numba.
+
+    Returns
+    -------
+    callable or None
+        ``kernel(contents, u_new, first_open, tb, tc) -> contents one sample later``.
+    """
+    return compiled(_tank_advance)
