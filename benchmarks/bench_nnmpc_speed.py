@@ -1,8 +1,10 @@
 """Per-step time of the NNMPC against its peers on one harness, in one process.
 
 Runs the closed loop of ``steps`` (600 samples, exact plant,
-``cstrctl.simulation.run_closed_loop``) for the NNMPC with the control model
-(:func:`cstrctl.narx.fit_control_model`, fitted once and cached under /tmp), the ideal
+``cstrctl.simulation.run_closed_loop``) for the NNMPC with a control model (``--recipe``:
+``tank``, :data:`cstrctl.narx.CONTROL_PARAMS` = :data:`cstrctl.narx.TANK_PARAMS`, the
+default, or ``blocks``, :data:`cstrctl.narx.BLOCK_PARAMS`; fitted on the records of
+:data:`cstrctl.narx.CONTROL_DATA` once and cached under /tmp as .npz), the ideal
 NMPC, the linear MPC and, when ``casadi`` is installed (the ``peers`` extra), a CasADi +
 IPOPT NMPC of the true plant: the same cost (N2, Nu, rho, bounds, the first move
 penalised against u(k-1)) on the same RK4 prediction (``substeps`` of the ideal NMPC),
@@ -10,7 +12,10 @@ warm-started from the shifted last plan and its bound multipliers. The controlle
 turns, ``--repeats`` closed loops each, so the machine's load hits them alike.
 
 With numba installed, the NNMPC also runs on its numpy paths ("NNMPC numpy": the same
-controller without the compiled kernels). Prints for each controller the median and p95
+controller without the compiled kernels). With a tank model it also runs with the tank
+windows computed afresh at every call ("NNMPC fresh": no contents carried from the last
+step, :class:`cstrctl.narx._horizon.TankWindows`), the algorithm before they were
+carried. Prints for each controller the median and p95
 step time (``StepInfo.solve_time`` of every
 step of every repeat), the IAE, the closed-loop wall and CPU time (median of the
 repeats), and the NNMPC / CasADi ratios measured in this process. The CasADi NMPC must
@@ -21,6 +26,7 @@ Run from the repository root::
     python benchmarks/bench_nnmpc_speed.py                     # numba kernels if installed
     CSTRCTL_NUMBA=0 python benchmarks/bench_nnmpc_speed.py     # the numpy paths
     python benchmarks/bench_nnmpc_speed.py --repeats 9 --model my_control_model.npz
+    python benchmarks/bench_nnmpc_speed.py --recipe blocks     # the block-mean model
 
 Timings depend on the machine's load: compare the ratios of one run, and quote ``uptime``.
 """
@@ -43,26 +49,60 @@ from cstrctl._compiled import ENV_VAR
 from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, NMPCConfig, _qp
 from cstrctl.controllers import nnmpc as nnmpc_module
 from cstrctl.controllers.base import Controller, StepInfo
-from cstrctl.narx import CONTROL_DATA, CONTROL_PARAMS, NARXModel, _horizon, fit_control_model
+from cstrctl.data import IdentificationConfig, concatenate_records, generate_identification_data
+from cstrctl.narx import BLOCK_PARAMS, CONTROL_DATA, CONTROL_PARAMS, NARXModel, _horizon
 from cstrctl.narx._kernel import horizon_kernel
 from cstrctl.plant import OUTFLOW_COEFF
 from cstrctl.simulation import run_closed_loop, scenario
 
+#: The control models ``--recipe`` names: NARXModel parameters fitted on CONTROL_DATA.
+RECIPES = {"tank": CONTROL_PARAMS, "blocks": BLOCK_PARAMS}
 
-def control_model(path=None):
-    """The NNMPC's control model: loaded from `path`, else fitted once and cached in /tmp."""
+
+def control_model(path=None, recipe="tank"):
+    """The NNMPC's control model: loaded from `path`, else the `recipe` fitted on the
+    records of CONTROL_DATA (as :func:`cstrctl.narx.fit_control_model` fits its own)
+    once and cached in /tmp."""
     if path:
         return NARXModel.load(path)
-    key = json.dumps([CONTROL_PARAMS, CONTROL_DATA, __version__], sort_keys=True, default=str)
-    cached = f"/tmp/cstrctl-control-model-{hashlib.sha1(key.encode()).hexdigest()[:10]}.npz"
+    params = RECIPES[recipe]
+    key = json.dumps([params, CONTROL_DATA, __version__], sort_keys=True, default=str)
+    cached = (f"/tmp/cstrctl-control-model-{recipe}-"
+              f"{hashlib.sha1(key.encode()).hexdigest()[:10]}.npz")
     if os.path.exists(cached):
         return NARXModel.load(cached)
-    print(f"fitting the control model (about 20 s on idle cores), cached as {cached}")
+    print(f"fitting the {recipe} control model (about 20 s on idle cores), cached as "
+          f"{cached}")
+    train = concatenate_records([generate_identification_data(IdentificationConfig(**c))
+                                 for c in CONTROL_DATA])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = fit_control_model()
+        model = NARXModel(**params, random_state=0).fit(train)
     model.save(cached)
     return model
+
+
+class _FreshWindows(_horizon.TankWindows):
+    """Tank windows computed from scratch at every call (no contents carried)."""
+
+    __slots__ = ()
+
+    def rows(self, u_ext, N):
+        self._state = None
+        return super().rows(u_ext, N)
+
+
+@contextlib.contextmanager
+def fresh_windows(model):
+    """Run `model`'s horizon with the tank windows computed afresh at every call."""
+    model.prepare_horizon(np.ones(model.n_output_lags), np.ones(model.n_input_history_), 1)
+    cache = model.__dict__["_horizon_cache"]
+    saved = cache["tank_windows"]
+    cache["tank_windows"] = _FreshWindows(saved.nk, saved.length, saved.tb, saved.tc)
+    try:
+        yield
+    finally:
+        cache["tank_windows"] = saved
 
 
 class CasadiNMPC(Controller):
@@ -172,13 +212,19 @@ class CasadiNMPC(Controller):
 @contextlib.contextmanager
 def numpy_paths():
     """Run the numpy paths while numba is installed (as tests/test_kernels.py does)."""
-    saved = (_horizon.horizon_kernel, _qp.compiled, nnmpc_module.gauss_newton_kernel)
-    _horizon.horizon_kernel = nnmpc_module.gauss_newton_kernel = lambda: None
+    names = ("horizon_kernel", "tank_windows_kernel", "tank_advance_kernel")
+    saved = ([getattr(_horizon, name) for name in names], _qp.compiled,
+             nnmpc_module.gauss_newton_kernel)
+    for name in names:
+        setattr(_horizon, name, lambda: None)
+    nnmpc_module.gauss_newton_kernel = lambda: None
     _qp.compiled = lambda func: None
     try:
         yield
     finally:
-        _horizon.horizon_kernel, _qp.compiled, nnmpc_module.gauss_newton_kernel = saved
+        for name, kernel in zip(names, saved[0], strict=True):
+            setattr(_horizon, name, kernel)
+        _qp.compiled, nnmpc_module.gauss_newton_kernel = saved[1:]
 
 
 def _run(plant, make, sc):
@@ -197,11 +243,16 @@ def main(argv=None):
     parser.add_argument("--scenario", default="steps")
     parser.add_argument("--repeats", type=int, default=5,
                         help="closed loops per controller (default: 5)")
+    parser.add_argument("--recipe", choices=sorted(RECIPES), default="tank",
+                        help="the control model fitted when --model is omitted (default: "
+                             "tank)")
     args = parser.parse_args(argv)
 
     plant = CSTR()
-    model = control_model(args.model)
+    model = control_model(args.model, args.recipe)
     factories = {"NNMPC": lambda: NNMPC(model)}
+    if model.input_tanks is not None:  # the same controller without carried windows
+        factories["NNMPC fresh"] = (lambda: NNMPC(model), lambda: fresh_windows(model))
     if horizon_kernel() is not None:  # the same controller without numba, for comparison
         factories["NNMPC numpy"] = (lambda: NNMPC(model), numpy_paths)
     factories.update({"ideal NMPC": lambda: IdealNMPC(plant),
@@ -218,6 +269,10 @@ def main(argv=None):
     print(f"cstrctl {__version__}, Python {platform.python_version()}, "
           f"{platform.machine()}, {os.cpu_count()} cores, load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; {kernels}; {peer}")
+    memory = (f"tank filters {model.input_tanks} over {model.tank_length} inputs"
+              if model.input_tanks is not None else f"input blocks {model.input_blocks}")
+    print(f"control model: {args.model or args.recipe}, {model.n_network_inputs}-"
+          f"{model.hidden_layer_size}-1, {memory}")
 
     sc = scenario(args.scenario)
     warm = scenario(args.scenario, n_samples=20, reference=[sc.reference_signal()[0]] * 20)
@@ -250,6 +305,13 @@ def main(argv=None):
               f"wall {nn['wall'] / cas['wall']:.4f}")
         print(f"CasADi NMPC IAE vs the ideal NMPC: {gap:+.4f} % "
               f"({'within' if abs(gap) <= 0.5 else 'NOT within'} 0.5 %)")
+    if "NNMPC fresh" in table:
+        nn, fresh = table["NNMPC"], table["NNMPC fresh"]
+        print(f"NNMPC / NNMPC fresh windows (same process): median step "
+              f"{nn['median'] / fresh['median']:.4f}, loop CPU {nn['cpu'] / fresh['cpu']:.4f}")
+    nn = table["NNMPC"]
+    print(f"targets (issue 14 item 6): NNMPC median step {nn['median']:.4f} ms (<= 0.15), "
+          f"600-sample loop wall {nn['wall']:.3f} s, CPU {nn['cpu']:.3f} s (<= 0.15)")
 
 
 if __name__ == "__main__":
