@@ -228,6 +228,25 @@ def test_tank_save_load_round_trip_is_exact(tmp_path, tanked):
     np.testing.assert_array_equal(a[1], b[1])
 
 
+@pytest.mark.parametrize("N", [1, 7, 25])
+def test_a_past_part_without_past_inputs_is_the_product_it_replaces(tanked, N):
+    # one input lag and no delay: every row's lags are planned inputs, so the past part
+    # is computed once; it must equal the per-call product of the general path bit for
+    # bit, whatever the history
+    from cstrctl.narx import _horizon
+    u, y = _tank_record(6)
+    for k in (LENGTH + 1, 500, 1200):
+        context = tanked.prepare_horizon(y[:k + 1], u[:k], N)
+        cache = tanked.__dict__["_horizon_cache"]
+        p = cache["nb"] + cache["nk"]
+        assert cache["constant_past"][N] is not None
+        Z, C = _horizon._past_part(cache, cache["maps"][N][0], u[k - p:k], p)
+        np.testing.assert_array_equal(context.Z_past, Z)
+        np.testing.assert_array_equal(context.C_past, C)
+        context.Z_past[:] = np.nan  # a context's copy, not the cache's
+    assert np.all(np.isfinite(cache["constant_past"][N][0]))
+
+
 def test_tank_horizon_checks_its_history_and_length(tanked):
     u, y = _tank_record(0)
     with pytest.raises(ValueError, match=f"n_input_history_ = {LENGTH}"):

@@ -7,8 +7,9 @@ An optimiser evaluates many plans from the same past, so the work is split in tw
 
 - :func:`prepare_horizon` (:meth:`NARXModel.prepare_horizon`), once per controller
   step: checks the histories and computes what the past alone decides, the past inputs'
-  part of every hidden pre-activation and of the linear term over the horizon (with the
-  control model's 1002 raw input lags, most of the cost of a prediction), and the tank
+  part of every hidden pre-activation and of the linear term over the horizon (with
+  block means' 1002 raw input lags, most of the cost of a prediction; computed once
+  where no row reads a past input, as with the tank model's one lag), and the tank
   filters' contents after the past inputs, carried from the last call when the history
   moved on by one sample (:class:`TankWindows`);
 - :meth:`HorizonContext.predict`, once per plan: adds the planned inputs' part (at most
@@ -93,18 +94,35 @@ def prepare_horizon(model, y_past, u_past, n_future):
     maps = cache["maps"].get(N)
     if maps is None:
         maps = cache["maps"][N] = _index_maps(nb, nk, N)
-    past_idx, _, _ = maps
+        cache["constant_past"][N] = _constant_past(cache, maps[0], p)
+    constant = cache["constant_past"][N]
+    if constant is None:
+        Z_past, C_past = _past_part(cache, maps[0], u_past[-p:], p)
+    else:  # no raw lag reads a past input (the tank model's one lag)
+        Z_past, C_past = constant[0].copy(), constant[1].copy()
+    S_tank = _tank_rows(cache, u_past, N)
+    return HorizonContext(cache, maps, y_past[-na:].copy(), Z_past, C_past, S_tank)
+
+
+def _past_part(cache, past_idx, u_last, p):
+    """The past inputs' part of each row's hidden pre-activations and linear term."""
     # row i holds the raw lags u(k+i-nk-l), l = 0..nb-1; a planned input reads the zero
     # appended after the past ones, so this is the past inputs' part alone
     u_ext = np.empty(p + 1)
-    u_ext[:p] = u_past[-p:]
+    u_ext[:p] = u_last
     u_ext[p] = 0.0
     # one product for both parts: [Au | lu] (the hidden and the linear weights)
     past = u_ext[past_idx] @ cache["Aul"]
-    Z_past = past[:, :-1] + cache["a"]
-    C_past = past[:, -1] + cache["c"]
-    S_tank = _tank_rows(cache, u_past, N)
-    return HorizonContext(cache, maps, y_past[-na:].copy(), Z_past, C_past, S_tank)
+    return past[:, :-1] + cache["a"], past[:, -1] + cache["c"]
+
+
+def _constant_past(cache, past_idx, p):
+    """:func:`_past_part` when no row reads a past input (every index is the zero at
+    ``p``), the same for every history, so computed once (the same arithmetic, the same
+    bits); else None."""
+    if np.any(past_idx != p):
+        return None
+    return _past_part(cache, past_idx, np.zeros(p), p)
 
 
 def _tank_rows(cache, u_past, N):
@@ -417,6 +435,6 @@ def _build_cache(model):
              "tank_length": tanks[1] if tanks else 0, "tb": tb, "tc": tc,
              "tank_windows": TankWindows(nk, tanks[1], tb, tc) if tanks else None,
              "At": np.ascontiguousarray(A[n_lin:]), "lt": lin[n_lin:].copy(),
-             "maps": {}}
+             "maps": {}, "constant_past": {}}
     model.__dict__["_horizon_cache"] = cache
     return cache
