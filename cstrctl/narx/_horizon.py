@@ -196,7 +196,8 @@ class TankWindows:
             key, contents = state
             if new == key:
                 known, fresh = contents, False
-            elif new[:-u_ext.itemsize] == key[u_ext.itemsize:]:
+            # the last call's inputs after its oldest one (a view: no copy of 24 kB)
+            elif new.startswith(memoryview(key)[u_ext.itemsize:]):
                 known, fresh = self._advance(contents, u_ext[-1]), False
         if known is None:
             known = np.zeros((0, self.tb.size))
