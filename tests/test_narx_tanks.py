@@ -197,6 +197,46 @@ def test_tank_compiled_and_numpy_paths_agree(tanked):
                 _tank_advance(S, 0.7, first_open, tb, tc))
 
 
+def _tanks_row_by_row(context, u_future):
+    """The numpy path's tank recursion before its rows advanced together: one row at a
+    time, one planned input at a time."""
+    c = context._cache
+    tb, tc, nk = c["tb"], c["tc"], c["nk"]
+    N, nt = context.n_future, tb.size
+    Q, dQ = np.zeros((N, nt)), np.zeros((N, nt, N))
+    for i in range(N):
+        z = context.S_tank[i].copy()
+        dz = np.zeros((nt, N))
+        for j in range(i - nk + 1):
+            pos = z > 0.0
+            g = np.where(pos, 1.0 - tb / (2.0 * np.sqrt(np.where(pos, z, 1.0))), 1.0)
+            dz[:, :j] *= g[:, None]
+            dz[:, j] = 1.0
+            z = z + ((u_future[j] + tc) - tb * np.sqrt(np.maximum(z, 0.0)))
+        r = np.sqrt(np.maximum(z, 0.0))
+        Q[i] = tb * r - tc
+        pos = z > 0.0
+        dQ[i] = np.where(pos, tb / (2.0 * np.where(pos, r, 1.0)), 0.0)[:, None] * dz
+    return Q, dQ
+
+
+@pytest.mark.parametrize("nk", [0, 2])
+@pytest.mark.parametrize("N", [1, 3, 9])
+def test_tank_numpy_rows_advancing_together_equal_the_row_loop(nk, N):
+    u, y = _tank_record(7)
+    model = NARXModel(1, 1, nk, hidden_layer_size=3, input_tanks=TANKS, tank_length=50,
+                      max_nfev=5, random_state=0).fit(u, y, dt=1.0)
+    rng = np.random.default_rng(N)
+    for k, empty in ((200, False), (900, False), (900, True)):
+        context = model.prepare_horizon(y[:k + 1], u[:k], N)
+        if empty:  # tanks at and near empty: the derivative's branches at z <= 0
+            context.S_tank = np.where(rng.random(context.S_tank.shape) < 0.5, 0.0, 1e-3)
+        plan = rng.choice([0.0, 0.3, 2.0], N)
+        got, expected = context._tanks_numpy(plan), _tanks_row_by_row(context, plan)
+        np.testing.assert_array_equal(got[0], expected[0])
+        np.testing.assert_array_equal(got[1], expected[1])
+
+
 @pytest.mark.parametrize(("a", "b"), [(1, 8), (5, 6), (1, LENGTH), (30, 45)])
 def test_tank_numpy_windows_equal_the_kernel_source(tanked, monkeypatch, a, b):
     from cstrctl.narx import _horizon

@@ -374,26 +374,29 @@ class HorizonContext:
 
     def _tanks_numpy(self, u_future):
         """Each row's tank outflows ``(N, n_tanks)`` and their derivatives ``(N, n_tanks,
-        N)`` w.r.t. the planned inputs (the recursion of :mod:`cstrctl.narx._kernel`)."""
+        N)`` w.r.t. the planned inputs (the recursion of :mod:`cstrctl.narx._kernel`).
+
+        The rows advance together: planned input ``j`` enters rows ``i >= j +
+        input_delay``, one vectorised step over them (``N - input_delay`` steps in all,
+        not one per row and input); elementwise, so each row's numbers are those of its
+        own loop."""
         c = self._cache
         tb, tc, nk = c["tb"], c["tc"], c["nk"]
         N, nt = self.n_future, tb.size
-        Q = np.zeros((N, nt))
-        dQ = np.zeros((N, nt, N))
-        for i in range(N):
-            z = self.S_tank[i].copy()
-            dz = np.zeros((nt, N))
-            for j in range(i - nk + 1):  # the row's planned inputs
-                pos = z > 0.0
-                g = np.where(pos, 1.0 - tb / (2.0 * np.sqrt(np.where(pos, z, 1.0))), 1.0)
-                dz[:, :j] *= g[:, None]
-                dz[:, j] = 1.0
-                z = tank_step(z, u_future[j], tb, tc)
-            r = np.sqrt(np.maximum(z, 0.0))
-            Q[i] = tb * r - tc
-            pos = z > 0.0
-            dQ[i] = np.where(pos, tb / (2.0 * np.where(pos, r, 1.0)), 0.0)[:, None] * dz
-        return Q, dQ
+        z = self.S_tank.copy()
+        dQ = np.zeros((N, nt, N))  # d z / d u_future, then d q / d u_future
+        for j in range(N - nk):
+            rows = slice(j + nk, N)
+            zr = z[rows]
+            pos = zr > 0.0
+            g = np.where(pos, 1.0 - tb / (2.0 * np.sqrt(np.where(pos, zr, 1.0))), 1.0)
+            dQ[rows, :, :j] *= g[:, :, None]
+            dQ[rows, :, j] = 1.0
+            z[rows] = tank_step(zr, u_future[j], tb, tc)
+        r = np.sqrt(np.maximum(z, 0.0))
+        pos = z > 0.0
+        dQ *= np.where(pos, tb / (2.0 * np.where(pos, r, 1.0)), 0.0)[:, :, None]
+        return tb * r - tc, dQ
 
 
 def _index_maps(nb, nk, N):
