@@ -92,9 +92,10 @@ def prepare_horizon(model, y_past, u_past, n_future):
                          f"{nk + L - 1} (each row's oldest tank input must be a past one); "
                          f"got {N}.")
     maps = cache["maps"].get(N)
-    if maps is None:
-        maps = cache["maps"][N] = _index_maps(nb, nk, N)
+    if maps is None:  # the constant part first: a thread that finds the maps finds it
+        maps = _index_maps(nb, nk, N)
         cache["constant_past"][N] = _constant_past(cache, maps[0], p)
+        cache["maps"][N] = maps
     constant = cache["constant_past"][N]
     if constant is None:
         Z_past, C_past = _past_part(cache, maps[0], u_past[-p:], p)
