@@ -19,7 +19,13 @@ from cstrctl.narx._embedding import (
     tank_coefficients,
     tank_features,
 )
-from cstrctl.narx._kernel import _tank_past, horizon_kernel, tank_past_kernel
+from cstrctl.narx._kernel import (
+    _tank_advance,
+    _tank_windows,
+    horizon_kernel,
+    tank_advance_kernel,
+    tank_windows_kernel,
+)
 from cstrctl.testing import assert_gradient_matches_finite_differences
 
 # the small fits stop at their evaluation budget on purpose
@@ -182,22 +188,67 @@ def test_tank_compiled_and_numpy_paths_agree(tanked):
         # the past part: the compiled loops are their interpreted source
         tb, tc = tank_coefficients(_check_tanks(TANKS, LENGTH))
         u_ext = np.ascontiguousarray(u[k - LENGTH:k])
-        np.testing.assert_array_equal(
-            tank_past_kernel()(u_ext, LENGTH, 0, LENGTH, 9, tb, tc),
-            _tank_past(u_ext, LENGTH, 0, LENGTH, 9, tb, tc))
+        np.testing.assert_array_equal(tank_windows_kernel()(u_ext, 1, 10, LENGTH, tb, tc),
+                                      _tank_windows(u_ext, 1, 10, LENGTH, tb, tc))
+        S = _tank_windows(u_ext, 1, 10, LENGTH, tb, tc)
+        for first_open in (0, 3):
+            np.testing.assert_array_equal(
+                tank_advance_kernel()(S, 0.7, first_open, tb, tc),
+                _tank_advance(S, 0.7, first_open, tb, tc))
 
 
-def test_tank_numpy_past_equals_the_kernel_source(tanked, monkeypatch):
+def _tanks_row_by_row(context, u_future):
+    """The numpy path's tank recursion before its rows advanced together: one row at a
+    time, one planned input at a time."""
+    c = context._cache
+    tb, tc, nk = c["tb"], c["tc"], c["nk"]
+    N, nt = context.n_future, tb.size
+    Q, dQ = np.zeros((N, nt)), np.zeros((N, nt, N))
+    for i in range(N):
+        z = context.S_tank[i].copy()
+        dz = np.zeros((nt, N))
+        for j in range(i - nk + 1):
+            pos = z > 0.0
+            g = np.where(pos, 1.0 - tb / (2.0 * np.sqrt(np.where(pos, z, 1.0))), 1.0)
+            dz[:, :j] *= g[:, None]
+            dz[:, j] = 1.0
+            z = z + ((u_future[j] + tc) - tb * np.sqrt(np.maximum(z, 0.0)))
+        r = np.sqrt(np.maximum(z, 0.0))
+        Q[i] = tb * r - tc
+        pos = z > 0.0
+        dQ[i] = np.where(pos, tb / (2.0 * np.where(pos, r, 1.0)), 0.0)[:, None] * dz
+    return Q, dQ
+
+
+@pytest.mark.parametrize("nk", [0, 2])
+@pytest.mark.parametrize("N", [1, 3, 9])
+def test_tank_numpy_rows_advancing_together_equal_the_row_loop(nk, N):
+    u, y = _tank_record(7)
+    model = NARXModel(1, 1, nk, hidden_layer_size=3, input_tanks=TANKS, tank_length=50,
+                      max_nfev=5, random_state=0).fit(u, y, dt=1.0)
+    rng = np.random.default_rng(N)
+    for k, empty in ((200, False), (900, False), (900, True)):
+        context = model.prepare_horizon(y[:k + 1], u[:k], N)
+        if empty:  # tanks at and near empty: the derivative's branches at z <= 0
+            context.S_tank = np.where(rng.random(context.S_tank.shape) < 0.5, 0.0, 1e-3)
+        plan = rng.choice([0.0, 0.3, 2.0], N)
+        got, expected = context._tanks_numpy(plan), _tanks_row_by_row(context, plan)
+        np.testing.assert_array_equal(got[0], expected[0])
+        np.testing.assert_array_equal(got[1], expected[1])
+
+
+@pytest.mark.parametrize(("a", "b"), [(1, 8), (5, 6), (1, LENGTH), (30, 45)])
+def test_tank_numpy_windows_equal_the_kernel_source(tanked, monkeypatch, a, b):
     from cstrctl.narx import _horizon
-    u, y = _tank_record(4)
-    k = 500
-    compiled = tanked.prepare_horizon(y[:k + 1], u[:k], 7).S_tank
-    monkeypatch.setattr(_horizon, "tank_past_kernel", lambda: None)
-    numpy = tanked.prepare_horizon(y[:k + 1], u[:k], 7).S_tank
+    u, _ = _tank_record(4)
     tb, tc = tank_coefficients(_check_tanks(TANKS, LENGTH))
-    source = _tank_past(np.ascontiguousarray(u[k - LENGTH:k]), LENGTH, 0, LENGTH, 7, tb, tc)
+    u_ext = np.ascontiguousarray(u[500 - LENGTH:500])
+    compiled = _horizon._tank_windows(u_ext, a, b, LENGTH, tb, tc)
+    monkeypatch.setattr(_horizon, "tank_windows_kernel", lambda: None)
+    numpy = _horizon._tank_windows(u_ext, a, b, LENGTH, tb, tc)
+    source = _tank_windows(u_ext, a, b, LENGTH, tb, tc)
     np.testing.assert_array_equal(numpy, source)
-    np.testing.assert_allclose(compiled, source, rtol=1e-15)
+    np.testing.assert_array_equal(compiled, source)
 
 
 def test_tank_save_load_round_trip_is_exact(tmp_path, tanked):
@@ -215,6 +266,25 @@ def test_tank_save_load_round_trip_is_exact(tmp_path, tanked):
     b = loaded.predict_horizon(y[:700], u[:699], u[699:706])
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
+
+
+@pytest.mark.parametrize("N", [1, 7, 25])
+def test_a_past_part_without_past_inputs_is_the_product_it_replaces(tanked, N):
+    # one input lag and no delay: every row's lags are planned inputs, so the past part
+    # is computed once; it must equal the per-call product of the general path bit for
+    # bit, whatever the history
+    from cstrctl.narx import _horizon
+    u, y = _tank_record(6)
+    for k in (LENGTH + 1, 500, 1200):
+        context = tanked.prepare_horizon(y[:k + 1], u[:k], N)
+        cache = tanked.__dict__["_horizon_cache"]
+        p = cache["nb"] + cache["nk"]
+        assert cache["constant_past"][N] is not None
+        Z, C = _horizon._past_part(cache, cache["maps"][N][0], u[k - p:k], p)
+        np.testing.assert_array_equal(context.Z_past, Z)
+        np.testing.assert_array_equal(context.C_past, C)
+        context.Z_past[:] = np.nan  # a context's copy, not the cache's
+    assert np.all(np.isfinite(cache["constant_past"][N][0]))
 
 
 def test_tank_horizon_checks_its_history_and_length(tanked):
