@@ -6,8 +6,9 @@ the same iterations, damping, acceptance and stopping rules, on the cost of
 :class:`~cstrctl.controllers._cost.HorizonCost` with the output bias added to the
 predictions. Why compiled: with the prediction and the QP compiled, a Python solve still
 spends most of its time in some 40 numpy calls per iteration on vectors of two moves
-(measured on a five-iteration solve of the control model: 166 us in Python, 15 us in one
-compiled call; the NNMPC's median step on ``steps`` goes from 0.11 to 0.05 ms).
+(measured on a five-iteration solve of the block-mean control model, ``BLOCK_PARAMS``:
+166 us in Python, 15 us in one compiled call; with the tank model each iteration costs
+4-5 us compiled, ``benchmarks/bench_nnmpc_speed.py`` prints the step times).
 Its plans equal the Python optimiser's to round-off (tests/test_mpc.py); without numba
 the NNMPC runs the Python optimiser.
 """
