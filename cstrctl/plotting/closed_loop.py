@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cstrctl.plotting._display import held_points
+
 __all__ = ["plot_closed_loop"]
 
 
@@ -39,7 +41,7 @@ def plot_closed_loop(result, axes=None, *, label=None, reference=True):
     label = result.controller if label is None else label
     ax_y, ax_u, ax_h = axes
     if reference:
-        ax_y.step(result.t, result.r, where="post", color="k", ls="--", lw=1,
+        ax_y.step(*held_points(result.t, result.r), where="post", color="k", ls="--", lw=1,
                   label="reference")
     if np.any(result.y_measured != result.y):
         ax_y.plot(result.t, result.y_measured, lw=0.5, alpha=0.4, label=f"{label}, measured")
@@ -47,7 +49,7 @@ def plot_closed_loop(result, axes=None, *, label=None, reference=True):
     ax_y.set_ylabel("Cb (mol/l)")
     ax_y.set_title(f"scenario {result.scenario}")
     ax_y.legend(fontsize="small")
-    ax_u.step(result.t, result.u, where="post", label=label)
+    ax_u.step(*held_points(result.t, result.u), where="post", label=label)  # same staircase
     for bound in result.u_bounds:
         ax_u.axhline(bound, color="0.6", ls=":", lw=1)
     ax_u.set_ylabel("w1 (l/s)")

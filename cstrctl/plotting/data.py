@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from cstrctl.plotting._display import envelope, held_points
+
 __all__ = ["dataset_plot"]
 
 
@@ -26,9 +28,11 @@ def dataset_plot(data, ax=None):
         fig, ax = plt.subplots(2, 1, sharex=True, figsize=(8, 4.5))
     else:
         fig = ax[0].figure
-    ax[0].step(data.t, data.u[:, 0], where="post", lw=0.8)
+    # drawn from the samples where the input changes and the output's min-max envelope
+    # (_display.py): the same look, far fewer points for a long record
+    ax[0].step(*held_points(data.t, data.u[:, 0]), where="post", lw=0.8)
     ax[0].set_ylabel("input $w_1$ (l/s)")
-    ax[1].plot(data.t, data.y[:, 0], lw=0.8)
+    ax[1].plot(*envelope(data.t, data.y[:, 0]), lw=0.8)
     ax[1].set_ylabel("output $C_b$ (mol/l)")
     ax[1].set_xlabel("time (s)")
     for start in data.segment_starts[1:]:

@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from cstrctl._constants import PREDICTION_KINDS
+from cstrctl.plotting._display import envelope
 
 __all__ = ["correlation_tests_plot", "validation_correlations_plot", "validation_plot"]
 
@@ -120,14 +121,15 @@ def validation_plot(result, kind="one_step", *, fig=None):
     for j, name in enumerate(names):
         p = result.predictions[name][kind]
         top, bottom = axes[0, j], axes[1, j]
-        top.plot(p.t, p.y, color="k", lw=1.0, label="plant output")
-        top.plot(p.t, p.yhat, color="tab:orange", lw=1.0, ls="--",
+        # long records drawn by their min-max envelope (_display.py): the same look
+        top.plot(*envelope(p.t, p.y), color="k", lw=1.0, label="plant output")
+        top.plot(*envelope(p.t, p.yhat), color="tab:orange", lw=1.0, ls="--",
                  label=f"model, {p.description}")
         top.set_ylabel(r"$C_b$ (mol/l)")
         top.set_title(f"{name} data: {p.description} "
                       f"(FIT {p.statistics.fit_percent:.1f} %)", fontsize=10)
         top.legend(loc="best", fontsize=8)
-        bottom.plot(p.t, p.residuals, color="tab:red", lw=0.8)
+        bottom.plot(*envelope(p.t, p.residuals), color="tab:red", lw=0.8)
         bottom.axhline(0.0, color="k", lw=0.6)
         bottom.set_ylabel("error (mol/l)")
         bottom.set_xlabel("time (s)")
