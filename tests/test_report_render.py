@@ -155,3 +155,30 @@ def test_split_pages_deals_every_page_once_at_about_equal_cost(pngs, n_parts):
     costs = [sum(_PNG_COST if pngs[i] else 1.0 for i in part) for part in parts]
     if costs:  # no part is more than one page's cost past another
         assert max(costs) - min(costs) <= _PNG_COST
+
+
+def _titled_page(seen):
+    """Four shared-x axes with titles (and a suptitle); records ``axes.titley``."""
+    seen.append(matplotlib.rcParams["axes.titley"])
+    fig, axes = plt.subplots(2, 2, sharex="col", figsize=(8, 5), layout="constrained")
+    for k, ax in enumerate(axes.ravel()):
+        ax.plot(np.arange(10.0), np.arange(10.0) ** (k + 1))
+        ax.set_title(f"axes {k}: $C_b$", fontsize=9)
+    fig.suptitle("titles")
+    return fig
+
+
+def test_pages_look_as_with_automatic_title_placement(tmp_path):
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    seen = []
+    with PdfPages(tmp_path / "r.pdf") as pdf:
+        (drawn,) = _render.render_pages([("p", functools.partial(_titled_page, seen), True)],
+                                        pdf, str(tmp_path), dpi=80,
+                                        to_page_size=lambda fig: None)
+    assert seen == [_render._TITLE_Y]  # the fixed place was in force
+    auto = _titled_page(seen)  # matplotlib's automatic placement (rcParams unset)
+    assert seen[-1] is None
+    _render.write_png(auto, tmp_path / "auto.png", dpi=80)
+    plt.close(auto)
+    np.testing.assert_array_equal(plt.imread(drawn), plt.imread(tmp_path / "auto.png"))

@@ -11,7 +11,9 @@ labels, not the number of samples drawn. A page with a layout engine
 (constrained layout) used to be laid out and drawn three times by ``savefig`` (a dry draw
 for the layout, the PDF, then the PNG's draw): here the PNG's Agg draw lays it out, the
 PNG is written from that canvas's pixels (fast zlib level), and the PDF is drawn once
-with the layout kept.
+with the layout kept. Axes titles are placed at a fixed height (:data:`_TITLE_Y`, where
+matplotlib's automatic placement puts them on these pages), and long traces are drawn
+from the points that show them (``cstrctl/plotting/_display.py``).
 """
 
 from __future__ import annotations
@@ -40,6 +42,13 @@ PNG_COMPRESS_LEVEL = 1
 
 #: Relative drawing cost of a page with a PNG file (drawn twice) to one without.
 _PNG_COST = 1.7
+
+#: Where the titles of a page's axes go when ``axes.titley`` is unset (None): at the top
+#: of the axes (plus ``axes.titlepad``), where matplotlib's automatic placement puts them
+#: on axes without x tick labels on top, as on every page of the reports. Automatic
+#: placement measures every sibling axes at each draw and layout pass (about 5 % of a
+#: six-axes page's drawing); set, the pages come out the same, pixel for pixel.
+_TITLE_Y = 1.0
 
 
 def write_png(fig, path, *, dpi=110):
@@ -83,7 +92,9 @@ def _keep_layout(fig, laid_out):
 def render_pages(pages, pdf, folder, *, dpi, to_page_size):
     """Draw `pages` into the open ``PdfPages`` `pdf` and their PNG files into `folder`.
 
-    Every figure is closed as soon as its page is written.
+    Every figure is closed as soon as its page is written. A page's factory runs with
+    ``axes.titley`` = :data:`_TITLE_Y` unless rcParams set it (the same pages, drawn
+    faster).
 
     Parameters
     ----------
@@ -103,11 +114,14 @@ def render_pages(pages, pdf, folder, *, dpi, to_page_size):
     list of str
         The PNG files written.
     """
-    import matplotlib.pyplot as plt  # matplotlib only when drawing
+    import matplotlib  # matplotlib only when drawing
+    import matplotlib.pyplot as plt
 
+    rc = {"axes.titley": _TITLE_Y} if matplotlib.rcParams["axes.titley"] is None else {}
     pngs = []
     for name, page, png in pages:
-        fig = page() if callable(page) else page
+        with matplotlib.rc_context(rc):  # while the page's axes are made
+            fig = page() if callable(page) else page
         try:
             to_page_size(fig)
             if png:
