@@ -30,7 +30,7 @@ from pypdf import PdfReader, PdfWriter
 from cstrctl._parallel import run_tasks
 from cstrctl.data import atomic_write
 
-__all__ = ["render_pages", "render_parallel", "split_pages", "write_png"]
+__all__ = ["page_rc", "render_pages", "render_parallel", "split_pages", "write_png"]
 
 #: One DEBUG record per part drawn on a worker, ``task report part ...: WALL s, CPU s CPU``
 #: (``benchmarks/bench_run.py`` prints them with the stages' tasks).
@@ -77,6 +77,19 @@ def write_png(fig, path, *, dpi=110):
         imsave(fh, pixels, format="png", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
 
 
+def page_rc():
+    """The rcParams under which a page's figure is made.
+
+    Returns
+    -------
+    dict
+        ``{"axes.titley": _TITLE_Y}`` unless rcParams set ``axes.titley``, else empty.
+    """
+    import matplotlib  # matplotlib only when drawing
+
+    return {"axes.titley": _TITLE_Y} if matplotlib.rcParams["axes.titley"] is None else {}
+
+
 def _keep_layout(fig, laid_out):
     """Lay `fig` out (if a layout engine would and `laid_out` is false: no draw has laid it
     out yet) and keep that layout: no engine after."""
@@ -92,9 +105,8 @@ def _keep_layout(fig, laid_out):
 def render_pages(pages, pdf, folder, *, dpi, to_page_size):
     """Draw `pages` into the open ``PdfPages`` `pdf` and their PNG files into `folder`.
 
-    Every figure is closed as soon as its page is written. A page's factory runs with
-    ``axes.titley`` = :data:`_TITLE_Y` unless rcParams set it (the same pages, drawn
-    faster).
+    Every figure is closed as soon as its page is written. A page's factory runs under
+    :func:`page_rc` (the same pages, drawn faster).
 
     Parameters
     ----------
@@ -117,7 +129,7 @@ def render_pages(pages, pdf, folder, *, dpi, to_page_size):
     import matplotlib  # matplotlib only when drawing
     import matplotlib.pyplot as plt
 
-    rc = {"axes.titley": _TITLE_Y} if matplotlib.rcParams["axes.titley"] is None else {}
+    rc = page_rc()
     pngs = []
     for name, page, png in pages:
         with matplotlib.rc_context(rc):  # while the page's axes are made
