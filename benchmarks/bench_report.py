@@ -45,11 +45,13 @@ def page_times(report, folder, dpi=100):
     import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
+    # no page_rc: a tree from before it (to measure before and after)
+    rc = _render.page_rc() if hasattr(_render, "page_rc") else {}
     rows = []
     with PdfPages(os.path.join(folder, "pages.pdf")) as pdf:
         for name, page, png in report._pages:
             marks = [time.process_time()]
-            with matplotlib.rc_context(_render.page_rc()):
+            with matplotlib.rc_context(rc):
                 fig = page() if callable(page) else page
             marks.append(time.process_time())
             _to_page_size(fig)
