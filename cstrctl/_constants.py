@@ -40,8 +40,9 @@ METHODS = ("L-BFGS-B", "SLSQP", "trf", "gauss-newton", "matlab")
 #: The optimiser every MPC, configuration and command uses unless told otherwise.
 DEFAULT_METHOD = "gauss-newton"
 
-#: Output-bias corrections of the NNMPC (its default, ``'kalman'``, is set in NNMPCConfig).
-BIAS_CORRECTIONS = ("none", "one-step", "parallel", "kalman")
+#: Output-bias corrections of the NNMPC (its default is set in NNMPCConfig);
+#: ``'input-kalman'`` also estimates a disturbance that enters with the input.
+BIAS_CORRECTIONS = ("none", "one-step", "parallel", "kalman", "input-kalman")
 
 #: How the linear MPC hands its QP to OSQP: directly (``'osqp'``, the default) or through
 #: its cvxpy formulation (``'cvxpy'``, the readable reference path).

@@ -6,7 +6,10 @@
 - :class:`NoBias`, :class:`OneStepBias`, :class:`ParallelModelBias`,
   :class:`ModelKalmanFilter`: the NNMPC's output-bias corrections ``'none'``,
   ``'one-step'``, ``'parallel'`` and ``'kalman'`` (see
-  :class:`~cstrctl.controllers.NNMPCConfig`), a constant ``d`` added to every prediction.
+  :class:`~cstrctl.controllers.NNMPCConfig`), a constant ``d`` added to every prediction;
+  :class:`InputDisturbanceFilter` (``'input-kalman'``) adds an input disturbance
+  ``d_u``, added to the model's inputs, that the model's own dynamics carry into the
+  predictions.
 
 Each estimator is reset at the start of a run, corrected with each measurement and
 advanced with each applied input, as do-mpc keeps its estimators in ``do_mpc/estimator/``.
@@ -19,8 +22,14 @@ import numpy as np
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl.controllers._history import push
 
-__all__ = ["DisturbanceKalmanFilter", "ModelKalmanFilter", "NoBias", "OneStepBias",
-           "ParallelModelBias", "bias_estimator", "random_walk_gains"]
+__all__ = ["MIN_INPUT_SENSITIVITY", "DisturbanceKalmanFilter", "InputDisturbanceFilter",
+           "ModelKalmanFilter", "NoBias", "OneStepBias", "ParallelModelBias",
+           "bias_estimator", "random_walk_gains", "trend_gains"]
+
+#: Smallest one-step sensitivity ``dy(k+1)/du(k)`` ((mol/l) / (l/s)) by which
+#: :class:`InputDisturbanceFilter` divides an output increment to make it an input; the
+#: plant's is 0.0026-0.33 over ``0 <= w1 <= 4`` (0.023 at ``w1 = 1``).
+MIN_INPUT_SENSITIVITY = 1e-3
 
 
 class DisturbanceKalmanFilter:
@@ -128,6 +137,7 @@ class NoBias:
     """
 
     bias = 0.0
+    input_offset = 0.0
     offsets_the_model = False
 
     def reset(self, y0):
@@ -162,6 +172,21 @@ class NoBias:
             `y_past`.
         """
         return y_past
+
+    def inputs(self, u_past):
+        """The input history the predictions start from: the applied one.
+
+        Parameters
+        ----------
+        u_past : ndarray
+            Applied inputs, most recent last.
+
+        Returns
+        -------
+        ndarray
+            `u_past`.
+        """
+        return u_past
 
     def predict(self, y_past, u_past, u):
         """Advance one sample with the applied input `u` (nothing to do).
@@ -405,23 +430,184 @@ class ModelKalmanFilter(ParallelModelBias):
         self.bias += self.disturbance_gain * innovation
 
 
-def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0)):
+def trend_gains(state_noise, input_disturbance_noise, disturbance_noise, measurement_noise):
+    """Steady-state Kalman gains of ``y = s + d + v`` with ``s`` integrating a drift ``w``.
+
+    The model: ``s(k+1) = s(k) + w(k) + e_s``, ``w(k+1) = w(k) + e_w``,
+    ``d(k+1) = d(k) + e_d``, ``y(k) = s(k) + d(k) + v(k)``; ``w`` is the output increment
+    per sample that an input disturbance causes (``b d_u``, see
+    :class:`InputDisturbanceFilter`).
+
+    Parameters
+    ----------
+    state_noise : float
+        Variance per sample of ``e_s``, the random walk of the model-output correction.
+    input_disturbance_noise : float
+        Variance per sample of ``e_w``, the random walk of the drift ``w`` ((mol/l)^2).
+    disturbance_noise : float
+        Variance per sample of ``e_d``, the random walk of the output disturbance.
+    measurement_noise : float
+        Variance of the measurement noise ``v``.
+
+    Returns
+    -------
+    tuple of float
+        ``(state_gain, drift_gain, disturbance_gain)``: the shares of the innovation added
+        to ``s``, to ``w`` and to ``d``.
+
+    Notes
+    -----
+    Only ``c = s + d`` is observed: ``c(k+1) = c(k) + w(k)`` plus a random walk of variance
+    ``q = q_s + q_d`` is the local linear trend model, observable from ``y``. Its gain
+    ``[K_c, K_w] = P C^T / (C P C^T + r)`` comes from the discrete Riccati equation of
+    ``A = [[1, 1], [0, 1]]``, ``C = [1, 0]`` (``scipy.linalg.solve_discrete_are``), and
+    ``K_c`` is shared as in :func:`random_walk_gains`. With ``input_disturbance_noise =
+    0`` the gains are those of :func:`random_walk_gains` and ``K_w = 0``.
+    """
+    if input_disturbance_noise == 0.0:
+        state_gain, disturbance_gain = random_walk_gains(state_noise, disturbance_noise,
+                                                         measurement_noise)
+        return state_gain, 0.0, disturbance_gain
+    from scipy.linalg import solve_discrete_are  # scipy.linalg only here (slow to import)
+
+    q = state_noise + disturbance_noise
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    C = np.array([[1.0, 0.0]])
+    P = solve_discrete_are(A.T, C.T, np.diag([q, input_disturbance_noise]),
+                           np.array([[measurement_noise]]))
+    gain = (P @ C.T / (C @ P @ C.T + measurement_noise))[:, 0]
+    return gain[0] * state_noise / q, gain[1], gain[0] * disturbance_noise / q
+
+
+class InputDisturbanceFilter(ModelKalmanFilter):
+    """``'input-kalman'``: :class:`ModelKalmanFilter` plus a disturbance on the input.
+
+    The model runs beside the plant on the applied inputs plus an input disturbance
+    ``d_u`` (``u + d_u``, as a change of the feed ``Cb1`` or of ``w2`` acts on ``Cb``), so
+    the predictions carry its effect through the model's own dynamics instead of holding
+    the present offset constant. Each measurement's innovation ``e = y - (y_model + d)``
+    corrects the newest model output, the output disturbance ``d`` and ``d_u`` by
+    ``drift_gain e / b``, ``b`` the model's one-step sensitivity ``dy(k+1)/du(k)`` at the
+    last step (at least :data:`MIN_INPUT_SENSITIVITY`): the filter estimates the drift
+    ``w = b d_u`` of the output the disturbance causes (:func:`trend_gains`) and turns it
+    into an input. ``d`` keeps the loop offset-free where ``d_u`` cannot explain an offset
+    (at the peak, the steady-state gain is zero).
+
+    Parameters
+    ----------
+    model : NARXModel or compatible
+        The prediction model, with ``predict_horizon(y_past, u_past, u_future)``.
+    n_output_lags : int
+        Length of the model's output history.
+    n_input_history : int
+        Length of the model's input history.
+    state_gain, drift_gain, disturbance_gain : float
+        Shares of the innovation added to the newest model output, to the drift ``w`` and
+        to ``d`` (:func:`trend_gains`).
+
+    Attributes
+    ----------
+    bias : float
+        The output disturbance estimate ``d``.
+    input_offset : float
+        The input disturbance estimate ``d_u`` (l/s), added to the planned inputs.
+    y_model : ndarray, shape (n_output_lags,)
+        The corrected model outputs, most recent last.
+    sensitivity : float or None
+        The model's last one-step sensitivity ``b`` (None before the first step).
+    """
+
+    def __init__(self, model, n_output_lags, n_input_history, state_gain, drift_gain,
+                 disturbance_gain):
+        super().__init__(model, n_output_lags, state_gain, disturbance_gain)
+        self.n_input_history = n_input_history
+        self.drift_gain = drift_gain
+        self.input_offset = 0.0
+        self.sensitivity = None
+        self._offsets = None   # d_u at each past input, most recent last
+
+    def reset(self, y0):
+        """Start the model at rest at `y0`, with no disturbance.
+
+        Parameters
+        ----------
+        y0 : float
+            The first measured output.
+        """
+        super().reset(y0)
+        self.input_offset = 0.0
+        self.sensitivity = None
+        self._offsets = np.zeros(self.n_input_history)
+
+    def correct(self, y_measured):
+        """Correct the newest model output, ``d`` and ``d_u`` with the innovation.
+
+        Parameters
+        ----------
+        y_measured : float
+            The output measured at this sample.
+        """
+        innovation = y_measured - self.y_model[-1] - self.bias
+        super().correct(y_measured)
+        if self.sensitivity is not None:
+            b = max(self.sensitivity, MIN_INPUT_SENSITIVITY)
+            self.input_offset += self.drift_gain * innovation / b
+
+    def inputs(self, u_past):
+        """The model's input history: the applied inputs plus ``d_u`` at each of them.
+
+        Parameters
+        ----------
+        u_past : ndarray, shape (n_input_history,)
+            Applied inputs, most recent last.
+
+        Returns
+        -------
+        ndarray, shape (n_input_history,)
+        """
+        return u_past + self._offsets
+
+    def predict(self, y_past, u_past, u):
+        """Run the model one sample on the applied input `u` plus ``d_u``.
+
+        Parameters
+        ----------
+        y_past : ndarray, shape (n_output_lags,)
+            Measured outputs (unused).
+        u_past : ndarray, shape (n_input_history,)
+            Applied inputs before `u`, most recent last.
+        u : float
+            The input applied over the coming sample.
+        """
+        yhat, dy = self.model.predict_horizon(self.y_model, self.inputs(u_past),
+                                              np.array([u + self.input_offset]))
+        self.y_next = float(yhat[0])
+        self.sensitivity = float(dy[0, 0])
+        push(self.y_model, self.y_next)
+        push(self._offsets, self.input_offset)
+
+
+def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0), n_input_history=None):
     """The output-bias estimator of the NNMPC's ``bias_correction`` `mode`.
 
     Parameters
     ----------
-    mode : {'none', 'one-step', 'parallel', 'kalman'}
+    mode : {'none', 'one-step', 'parallel', 'kalman', 'input-kalman'}
         The correction.
     model : NARXModel or compatible
         The prediction model.
     n_output_lags : int
         Length of the model's output history.
     gains : tuple of float, default=(0.0, 1.0)
-        ``(state_gain, disturbance_gain)`` of ``'kalman'`` (:func:`random_walk_gains`).
+        ``(state_gain, disturbance_gain)`` of ``'kalman'`` (:func:`random_walk_gains`), or
+        ``(state_gain, drift_gain, disturbance_gain)`` of ``'input-kalman'``
+        (:func:`trend_gains`).
+    n_input_history : int, optional
+        Length of the model's input history (``'input-kalman'`` only, required there).
 
     Returns
     -------
-    NoBias, OneStepBias, ParallelModelBias or ModelKalmanFilter
+    NoBias, OneStepBias, ParallelModelBias, ModelKalmanFilter or InputDisturbanceFilter
 
     Raises
     ------
@@ -437,4 +623,8 @@ def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0)):
         return OneStepBias(model)
     if mode == "parallel":
         return ParallelModelBias(model, n_output_lags)
+    if mode == "input-kalman":
+        if n_input_history is None:
+            raise ValueError("`n_input_history` is required by 'input-kalman'; got None.")
+        return InputDisturbanceFilter(model, n_output_lags, n_input_history, *gains)
     return ModelKalmanFilter(model, n_output_lags, *gains)

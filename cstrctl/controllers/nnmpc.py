@@ -28,7 +28,12 @@ from cstrctl.controllers._reachable import (
 )
 from cstrctl.controllers._receding import PredictiveController
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
-from cstrctl.controllers.estimators import NoBias, bias_estimator, random_walk_gains
+from cstrctl.controllers.estimators import (
+    NoBias,
+    bias_estimator,
+    random_walk_gains,
+    trend_gains,
+)
 
 __all__ = ["NNMPC", "NNMPCConfig"]
 
@@ -77,7 +82,7 @@ class NNMPCConfig(MPCConfig):
         :data:`~cstrctl.controllers.config.MAX_ITER`.
     tol : float, default=1e-6
         Tolerance on the moves (its square on the cost).
-    bias_correction : {'none', 'one-step', 'parallel', 'kalman'}, default='kalman'
+    bias_correction : {'none', 'one-step', 'parallel', 'kalman', 'input-kalman'}, default='kalman'
         Output-bias (disturbance) correction, a constant ``d`` added to every prediction
         (the estimators of :mod:`cstrctl.controllers.estimators`):
 
@@ -95,6 +100,11 @@ class NNMPCConfig(MPCConfig):
           measurement noise (:class:`~cstrctl.controllers.estimators.ModelKalmanFilter`):
           predictions start from the filtered model outputs, so measurement noise reaches
           the plans only through the filter's gains; offset-free as ``'parallel'``.
+        - ``'input-kalman'``: ``'kalman'`` plus an input disturbance ``d_u`` the model runs
+          on (``u + d_u``), estimated from the innovation's drift
+          (:class:`~cstrctl.controllers.estimators.InputDisturbanceFilter`): the
+          predictions carry a disturbance through the model's dynamics instead of holding
+          the present offset.
     state_noise : float, default=1e-4
         ``'kalman'``: variance per sample of the random walk of the correction of the
         model's output.
@@ -103,6 +113,10 @@ class NNMPCConfig(MPCConfig):
         larger tracks model error faster.
     measurement_noise : float, default=4e-4
         ``'kalman'``: variance of the measurement noise (``sigma = 0.02`` by default).
+    input_disturbance_noise : float, default=1e-6
+        ``'input-kalman'``: variance per sample ((mol/l)^2) of the random walk of the
+        output drift ``b d_u`` the input disturbance causes (``b`` the model's one-step
+        sensitivity); 0 makes ``'input-kalman'`` the ``'kalman'`` filter.
     matlab_iterations : int, default=2
         Iterations per sample of the ``'matlab'`` method, at most
         :data:`~cstrctl.controllers.config.MAX_ITER`.
@@ -121,6 +135,7 @@ class NNMPCConfig(MPCConfig):
     state_noise: float = 1e-4
     disturbance_noise: float = 1e-3
     measurement_noise: float = 4e-4
+    input_disturbance_noise: float = 1e-6
     matlab_iterations: int = 2
     matlab_alpha: float = 1e-3
     n_output_lags: int | None = None
@@ -137,9 +152,10 @@ class NNMPCConfig(MPCConfig):
         check_finite_positive("tol", self.tol)
         check_int("matlab_iterations", self.matlab_iterations, minimum=1, maximum=MAX_ITER)
         check_finite_positive("matlab_alpha", self.matlab_alpha)
-        for name in ("state_noise", "disturbance_noise", "measurement_noise"):
+        for name in ("state_noise", "disturbance_noise", "measurement_noise",
+                     "input_disturbance_noise"):
             check_finite_positive(name, getattr(self, name),
-                                  allow_zero=name == "state_noise")
+                                  allow_zero=name in ("state_noise", "input_disturbance_noise"))
         if self.bias_correction not in BIAS_CORRECTIONS:
             raise ValueError(f"`bias_correction` must be one of {BIAS_CORRECTIONS}; got "
                              f"{self.bias_correction!r}.")
@@ -238,9 +254,14 @@ class NNMPC(PredictiveController):
         self._y_past = None     # measured outputs, most recent last
         self._u_past = None
         # the output-bias correction d added to the predictions, and where they start
-        gains = random_walk_gains(config.state_noise, config.disturbance_noise,
-                                  config.measurement_noise)
-        self._estimator = bias_estimator(config.bias_correction, model, self._na, gains)
+        if config.bias_correction == "input-kalman":
+            gains = trend_gains(config.state_noise, config.input_disturbance_noise,
+                                config.disturbance_noise, config.measurement_noise)
+        else:
+            gains = random_walk_gains(config.state_noise, config.disturbance_noise,
+                                      config.measurement_noise)
+        self._estimator = bias_estimator(config.bias_correction, model, self._na, gains,
+                                         n_input_history=self._nu_hist)
         self._guard = None
         if config.peak_margin is not None:
             # the model's own steady-state map, its peak on the branch of the nominal
@@ -279,7 +300,8 @@ class NNMPC(PredictiveController):
         prepare = getattr(self.model, "prepare_horizon", None)
         if prepare is None:
             return None
-        return prepare(self._estimator.start(self._y_past), self._u_past, self.config.N2)
+        return prepare(self._estimator.start(self._y_past),
+                       self._estimator.inputs(self._u_past), self.config.N2)
 
     def _solve_gauss_newton(self, v0, r_track, u_prev, lb, ub):
         # the whole solve compiled when numba is installed and the model is a NARXModel
@@ -289,10 +311,14 @@ class NNMPC(PredictiveController):
         if kernel is None or arguments is None:
             return super()._solve_gauss_newton(v0, r_track, u_prev, lb, ub)
         cost = self._cost
+        # the kernel predicts from the model's inputs: plan in them (u + d_u), the same
+        # cost, since the moves and the box shift together
+        shift = float(self._estimator.input_offset)
         v, code, nit, yhat, dy = kernel(
             *arguments(), float(self._estimator.bias), cost.N1, cost.sqrt_rho,
-            np.asarray(r_track, dtype=float), float(u_prev), v0, lb, ub, self.max_iter,
-            self.tol)
+            np.asarray(r_track, dtype=float), float(u_prev) + shift, v0 + shift,
+            lb + shift, ub + shift, self.max_iter, self.tol)
+        v = v - shift
         # the predictions of the plan, for _solve's final look-up
         self._cache_key, self._cache_pred = v.tobytes(), (yhat, dy)
         success, status, message = STATUS_MESSAGES[code]
@@ -300,11 +326,13 @@ class NNMPC(PredictiveController):
 
     def _predict(self, u_full):
         estimator = self._estimator
+        if estimator.input_offset:
+            u_full = u_full + estimator.input_offset
         if self._context is not None:
             yhat, dy = self._context.predict(u_full)
         else:
             yhat, dy = self.model.predict_horizon(estimator.start(self._y_past),
-                                                  self._u_past, u_full)
+                                                  estimator.inputs(self._u_past), u_full)
         if estimator.bias:
             yhat = yhat + estimator.bias
         return yhat, dy
@@ -347,8 +375,10 @@ class NNMPC(PredictiveController):
         # the model's map plus the disturbance estimate of a free-run estimator
         # ('parallel', 'kalman'); 'none' and 'one-step' keep the model's map as it is
         offset = self._estimator.bias if self._estimator.offsets_the_model else 0.0
+        # an input disturbance moves the map's peak input (not its peak) by -d_u
+        shift = self._estimator.input_offset
         engaged = (self._guard is not None
-                   and self._u_lagged >= self._guard.u_peak - PEAK_INPUT_BAND)
+                   and self._u_lagged + shift >= self._guard.u_peak - PEAK_INPUT_BAND)
         r = self._take_reference(r)
         # once engaged, and once limited, the guard stays so until the setpoint changes:
         # its switches move the input, which moves the lagged input and the disturbance
@@ -362,6 +392,8 @@ class NNMPC(PredictiveController):
         if self._u_cap is None and self._latched[2]:
             self._u_cap = self._guard.u_peak
         self._latched = (setpoint, engaged, self._u_cap is not None)
+        if self._u_cap is not None:
+            self._u_cap -= shift
         solution = self._solve(r, self.u_last)
         self._u_cap = None
         if solution.success:

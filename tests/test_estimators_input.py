@@ -1,0 +1,161 @@
+"""The ``'input-kalman'`` estimate (:class:`InputDisturbanceFilter`) against truth."""
+
+import numpy as np
+import pytest
+
+from cstrctl.controllers import NNMPC, NNMPCConfig
+from cstrctl.controllers.estimators import (
+    MIN_INPUT_SENSITIVITY,
+    InputDisturbanceFilter,
+    ModelKalmanFilter,
+    bias_estimator,
+    random_walk_gains,
+    trend_gains,
+)
+
+
+class Linear:
+    """``y(k+1) = a y(k) + b u(k) + c`` with the NNMPC's model contract and its Jacobian."""
+
+    dt_, n_output_lags, n_input_lags, input_delay = 0.2, 1, 1, 0
+
+    def __init__(self, a=0.9, b=0.5, c=1.0):
+        self.a, self.b, self.c = a, b, c
+
+    def predict_horizon(self, y_past, u_past, u_future):
+        n = len(u_future)
+        y, yhat, dy = y_past[-1], np.empty(n), np.zeros((n, n))
+        for i, u in enumerate(u_future):
+            y = self.a * y + self.b * u + self.c
+            yhat[i] = y
+            dy[i, :i + 1] = self.b * self.a ** np.arange(i, -1, -1)
+        return yhat, dy
+
+
+class Square(Linear):
+    """``y(k+1) = a y(k) + b u(k)^2``: its sensitivity depends on the input."""
+
+    def predict_horizon(self, y_past, u_past, u_future):
+        n = len(u_future)
+        y, yhat, dy = y_past[-1], np.empty(n), np.zeros((n, n))
+        for i, u in enumerate(u_future):
+            y = self.a * y + self.b * u * u
+            yhat[i] = y
+            dy[i, :i + 1] = 2.0 * self.b * u_future[:i + 1] * self.a ** np.arange(i, -1, -1)
+        return yhat, dy
+
+
+def _riccati_gain(q, qw, r, n=200_000):
+    """The local linear trend's gain by iterating its covariance recursion (no scipy)."""
+    A, C = np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([1.0, 0.0])
+    P = np.eye(2)
+    for _ in range(n):
+        K = P @ C / (C @ P @ C + r)
+        P_next = A @ (P - np.outer(K, C @ P)) @ A.T + np.diag([q, qw])
+        if np.allclose(P_next, P, rtol=1e-14, atol=0.0):
+            break
+        P = P_next
+    return P @ C / (C @ P @ C + r)
+
+
+@pytest.mark.parametrize("qs, qw, qd, r", [(1e-4, 1e-6, 1e-3, 4e-4), (0.0, 1e-5, 1e-2, 1e-3),
+                                           (1e-3, 1e-4, 1e-5, 2.5e-3), (1e-4, 1e-8, 1e-3, 1e-4)])
+def test_trend_gains_solve_the_riccati_recursion(qs, qw, qd, r):
+    ks, kw, kd = trend_gains(qs, qw, qd, r)
+    kc, kw_true = _riccati_gain(qs + qd, qw, r)
+    assert ks + kd == pytest.approx(kc, rel=1e-8)
+    assert kw == pytest.approx(kw_true, rel=1e-8)
+    assert ks * qd == pytest.approx(kd * qs, rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize("qs, qd, r", [(1e-4, 1e-3, 4e-4), (0.0, 1e-2, 1e-3)])
+def test_trend_gains_without_drift_are_the_random_walk_gains(qs, qd, r):
+    ks, kd = random_walk_gains(qs, qd, r)
+    assert trend_gains(qs, 0.0, qd, r) == (ks, 0.0, kd)
+    # and the scipy path tends to them as the drift's variance vanishes
+    np.testing.assert_allclose(trend_gains(qs, 1e-14, qd, r), (ks, 0.0, kd), atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_without_drift_gain_it_is_the_kalman_filter(seed):
+    rng = np.random.default_rng(seed)
+    model = Square(0.8, 0.3)
+    ks, kd = random_walk_gains(1e-4, 1e-3, 4e-4)
+    inp = InputDisturbanceFilter(model, 1, 1, ks, 0.0, kd)
+    kal = ModelKalmanFilter(model, 1, ks, kd)
+    u_past = np.ones(1)
+    for est in (inp, kal):
+        est.reset(1.5)
+    for _ in range(50):
+        y, u = 1.5 + rng.normal(), rng.uniform(0.0, 4.0)
+        for est in (inp, kal):
+            est.correct(y)
+            est.predict(None, u_past, u)
+        assert inp.input_offset == 0.0
+        assert inp.bias == kal.bias
+        np.testing.assert_array_equal(inp.start(None), kal.start(None))
+        np.testing.assert_array_equal(inp.inputs(u_past), u_past)
+        u_past[:] = u
+
+
+def _plant_run(est, model, u, delta, n):
+    """Feed `est` the model's output on the inputs `u(k)` plus the disturbance `delta`."""
+    y = np.full(1, est.y_model[-1])
+    u_past = np.full(1, u(0))
+    for k in range(n):
+        est.correct(float(y[-1]))
+        est.predict(None, u_past, u(k))
+        y, _ = model.predict_horizon(y, u_past, np.array([u(k) + delta]))
+        u_past[:] = u(k)
+    return y[-1]
+
+
+@pytest.mark.parametrize("delta", [-0.3, 0.2])
+def test_a_constant_input_disturbance_leaves_no_offset(delta):
+    # open loop at a constant input: the estimate's output matches the plant's
+    model = Square(0.9, 0.5)
+    gains = trend_gains(1e-4, 1e-5, 1e-3, 4e-4)
+    est = bias_estimator("input-kalman", model, 1, gains, n_input_history=1)
+    y_ss = 0.5 * 2.0 ** 2 / 0.1
+    est.reset(y_ss)
+    y = _plant_run(est, model, lambda k: 2.0, delta, 4000)
+    est.correct(float(y))
+    assert est.y_model[-1] + est.bias == pytest.approx(y, abs=1e-8)
+
+
+def test_the_sensitivity_is_floored():
+    # at u = 0, Square's one-step sensitivity is 0: the drift is divided by the floor
+    model = Square(0.5, 1.0)
+    est = InputDisturbanceFilter(model, 1, 1, 0.0, 0.1, 0.5)
+    est.reset(0.0)
+    est.predict(None, np.zeros(1), 0.0)
+    assert est.sensitivity == 0.0
+    est.correct(1e-3)
+    assert est.input_offset == pytest.approx(0.1 * 1e-3 / MIN_INPUT_SENSITIVITY)
+
+
+def test_input_kalman_needs_the_input_history():
+    with pytest.raises(ValueError, match="n_input_history"):
+        bias_estimator("input-kalman", Linear(), 1, (0.0, 0.1, 0.5))
+
+
+@pytest.mark.parametrize("delta", [-0.15, 0.1])
+def test_the_nnmpc_is_offset_free_on_an_input_disturbance(delta):
+    # closed loop on the model itself with an input disturbance: the setpoint is reached
+    model = Square(0.8, 0.05)
+    ctrl = NNMPC(model, NNMPCConfig(bias_correction="input-kalman", peak_margin=None,
+                                    input_disturbance_noise=1e-5))
+    y = np.array([0.05 * 1.0 / 0.2])
+    ctrl.reset(y0=float(y[0]), u0=1.0)
+    for _ in range(600):
+        u = ctrl.step(float(y[0]), 0.5)
+        y, _ = model.predict_horizon(y, None, np.array([u + delta]))
+    assert y[0] == pytest.approx(0.5, abs=1e-6)
+    assert ctrl._estimator.input_offset != 0.0
+
+
+@pytest.mark.parametrize("name, value", [("input_disturbance_noise", -1e-6),
+                                         ("input_disturbance_noise", np.nan)])
+def test_the_drift_variance_is_checked(name, value):
+    with pytest.raises(ValueError, match=name):
+        NNMPCConfig(**{name: value})
