@@ -6,7 +6,8 @@ whose parameters are off the nominal ones the controllers were built on) at seve
 levels, for the paper-free controllers (SIMC PI, linear MPC, ideal NMPC: nominal model,
 true state) and the NNMPC on the control model (``cstrctl.narx.fit_control_model`` on the
 default records, fitted once and cached as ``.npz``) with its default estimate
-(``'kalman'``), with ``'parallel'`` and with ``'none'`` (the default before issue 14).
+(``'kalman'``), with ``'input-kalman'`` (``nnmpc-input``), with ``'parallel'`` and with
+``'none'`` (the default before issue 14).
 Prints one row per scenario x noise x controller: IAE, TV(u), the worst offset at
 reachable setpoints, the reachable segments that end with the input on a bound (pinned),
 the largest settling time at reachable setpoints (inf: one never settles), the
@@ -80,7 +81,8 @@ MISMATCHES = (
     {"k1": 1.1, "Cb1": 0.95, "w2": 0.9},
 )
 CONTROLLERS = ("pi", "pi-noguard", "lmpc", "lmpc-noguard", "lmpc-ungated", "nmpc",
-               "nmpc-noguard", "nmpc-ungated", "nnmpc", "nnmpc-parallel", "nnmpc-none")
+               "nmpc-noguard", "nmpc-ungated", "nnmpc", "nnmpc-input", "nnmpc-parallel",
+               "nnmpc-none")
 NOISY_BASES = ("disturbance", "steps")
 NOISY_SEEDS = (0, 1, 2)
 DEFAULT_MODEL = Path("/tmp/cstrctl-bench-control-model.npz")
@@ -118,6 +120,8 @@ def factories(names, model, guard=True):
         "nmpc-noguard": lambda: IdealNMPC(config=NMPCConfig(**off)),
         "nmpc-ungated": lambda: ungated(IdealNMPC()),
         "nnmpc": lambda: NNMPC(model, NNMPCConfig(**g)),
+        "nnmpc-input": lambda: NNMPC(model, NNMPCConfig(bias_correction="input-kalman",
+                                                        **g)),
         "nnmpc-parallel": lambda: NNMPC(model, NNMPCConfig(bias_correction="parallel",
                                                            **g)),
         "nnmpc-none": lambda: NNMPC(model, NNMPCConfig(bias_correction="none", **g)),
