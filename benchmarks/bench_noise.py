@@ -17,6 +17,7 @@ Variants (``--controllers``): a ``bias_correction`` (``kalman``, ``input-kalman`
   4e-4); ``r=<value>`` a fixed variance.
 - ``qw=<value>``, ``qd=<value>``, ``qs=<value>``: ``input_disturbance_noise``,
   ``disturbance_noise``, ``state_noise``.
+- ``tu=<value>``: ``input_disturbance_time`` (s).
 - ``rho=<x>``: the move penalty ``rho`` scaled by ``x``.
 
 Run from the repository root (a few minutes per variant on a loaded machine)::
@@ -67,7 +68,8 @@ def control_model(path):
 
 #: The variants' settings: their NNMPCConfig field.
 SETTINGS = {"r": "measurement_noise", "qw": "input_disturbance_noise",
-            "qd": "disturbance_noise", "qs": "state_noise", "rho": "rho"}
+            "qd": "disturbance_noise", "qs": "state_noise", "rho": "rho",
+            "tu": "input_disturbance_time"}
 
 
 def variant_config(name, sigma):

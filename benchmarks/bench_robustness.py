@@ -80,8 +80,10 @@ MISMATCHES = (
     {"k1": 1.165, "k2": 1.043, "Cb1": 1.092, "Cb2": 1.017, "w2": 1.174},
     {"k1": 1.1, "Cb1": 0.95, "w2": 0.9},
 )
+#: ``nnmpc-input-<T>``: the ``'input-kalman'`` estimate with ``input_disturbance_time`` T s.
 CONTROLLERS = ("pi", "pi-noguard", "lmpc", "lmpc-noguard", "lmpc-ungated", "nmpc",
-               "nmpc-noguard", "nmpc-ungated", "nnmpc", "nnmpc-input", "nnmpc-parallel",
+               "nmpc-noguard", "nmpc-ungated", "nnmpc", "nnmpc-input", "nnmpc-input-10",
+               "nnmpc-input-30", "nnmpc-parallel",
                "nnmpc-none")
 NOISY_BASES = ("disturbance", "steps")
 NOISY_SEEDS = (0, 1, 2)
@@ -122,6 +124,10 @@ def factories(names, model, guard=True):
         "nnmpc": lambda: NNMPC(model, NNMPCConfig(**g)),
         "nnmpc-input": lambda: NNMPC(model, NNMPCConfig(bias_correction="input-kalman",
                                                         **g)),
+        "nnmpc-input-10": lambda: NNMPC(model, NNMPCConfig(
+            bias_correction="input-kalman", input_disturbance_time=10.0, **g)),
+        "nnmpc-input-30": lambda: NNMPC(model, NNMPCConfig(
+            bias_correction="input-kalman", input_disturbance_time=30.0, **g)),
         "nnmpc-parallel": lambda: NNMPC(model, NNMPCConfig(bias_correction="parallel",
                                                            **g)),
         "nnmpc-none": lambda: NNMPC(model, NNMPCConfig(bias_correction="none", **g)),

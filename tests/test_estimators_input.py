@@ -123,6 +123,21 @@ def test_a_constant_input_disturbance_leaves_no_offset(delta):
     assert est.y_model[-1] + est.bias == pytest.approx(y, abs=1e-8)
 
 
+@pytest.mark.parametrize("retention", [0.99, 0.9])
+def test_a_decaying_input_disturbance_hands_a_lasting_offset_to_d(retention):
+    # d_u decays to 0 at a steady state and d alone explains the plant's offset
+    model = Square(0.9, 0.5)
+    gains = trend_gains(1e-4, 1e-5, 1e-3, 4e-4)
+    est = bias_estimator("input-kalman", model, 1, gains, n_input_history=1,
+                         retention=retention)
+    est.reset(0.5 * 2.0 ** 2 / 0.1)
+    y = _plant_run(est, model, lambda k: 2.0, 0.2, 6000)
+    est.correct(float(y))
+    assert est.input_offset == pytest.approx(0.0, abs=1e-8)
+    assert est.bias == pytest.approx(y - 0.5 * 2.0 ** 2 / 0.1, abs=1e-8)
+    assert est.y_model[-1] + est.bias == pytest.approx(y, abs=1e-8)
+
+
 def test_the_sensitivity_is_floored():
     # at u = 0, Square's one-step sensitivity is 0: the drift is divided by the floor
     model = Square(0.5, 1.0)
@@ -139,23 +154,28 @@ def test_input_kalman_needs_the_input_history():
         bias_estimator("input-kalman", Linear(), 1, (0.0, 0.1, 0.5))
 
 
+@pytest.mark.parametrize("time", [None, 5.0])
 @pytest.mark.parametrize("delta", [-0.15, 0.1])
-def test_the_nnmpc_is_offset_free_on_an_input_disturbance(delta):
+def test_the_nnmpc_is_offset_free_on_an_input_disturbance(delta, time):
     # closed loop on the model itself with an input disturbance: the setpoint is reached
     model = Square(0.8, 0.05)
     ctrl = NNMPC(model, NNMPCConfig(bias_correction="input-kalman", peak_margin=None,
-                                    input_disturbance_noise=1e-5))
+                                    input_disturbance_noise=1e-5,
+                                    input_disturbance_time=time))
     y = np.array([0.05 * 1.0 / 0.2])
     ctrl.reset(y0=float(y[0]), u0=1.0)
     for _ in range(600):
         u = ctrl.step(float(y[0]), 0.5)
         y, _ = model.predict_horizon(y, None, np.array([u + delta]))
     assert y[0] == pytest.approx(0.5, abs=1e-6)
-    assert ctrl._estimator.input_offset != 0.0
+    if time is None:
+        assert ctrl._estimator.input_offset != 0.0
 
 
 @pytest.mark.parametrize("name, value", [("input_disturbance_noise", -1e-6),
-                                         ("input_disturbance_noise", np.nan)])
+                                         ("input_disturbance_noise", np.nan),
+                                         ("input_disturbance_time", 0.0),
+                                         ("input_disturbance_time", np.inf)])
 def test_the_drift_variance_is_checked(name, value):
     with pytest.raises(ValueError, match=name):
         NNMPCConfig(**{name: value})

@@ -504,6 +504,9 @@ class InputDisturbanceFilter(ModelKalmanFilter):
     state_gain, drift_gain, disturbance_gain : float
         Shares of the innovation added to the newest model output, to the drift ``w`` and
         to ``d`` (:func:`trend_gains`).
+    retention : float, default=1.0
+        Share of ``d_u`` kept from one sample to the next: below 1, ``d_u`` decays and
+        ``d`` takes over a lasting offset (``d_u`` then explains transients only).
 
     Attributes
     ----------
@@ -518,10 +521,11 @@ class InputDisturbanceFilter(ModelKalmanFilter):
     """
 
     def __init__(self, model, n_output_lags, n_input_history, state_gain, drift_gain,
-                 disturbance_gain):
+                 disturbance_gain, retention=1.0):
         super().__init__(model, n_output_lags, state_gain, disturbance_gain)
         self.n_input_history = n_input_history
         self.drift_gain = drift_gain
+        self.retention = retention
         self.input_offset = 0.0
         self.sensitivity = None
         self._offsets = None   # d_u at each past input, most recent last
@@ -585,9 +589,11 @@ class InputDisturbanceFilter(ModelKalmanFilter):
         self.sensitivity = float(dy[0, 0])
         push(self.y_model, self.y_next)
         push(self._offsets, self.input_offset)
+        self.input_offset *= self.retention
 
 
-def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0), n_input_history=None):
+def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0), n_input_history=None,
+                   retention=1.0):
     """The output-bias estimator of the NNMPC's ``bias_correction`` `mode`.
 
     Parameters
@@ -604,6 +610,8 @@ def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0), n_input_history
         (:func:`trend_gains`).
     n_input_history : int, optional
         Length of the model's input history (``'input-kalman'`` only, required there).
+    retention : float, default=1.0
+        Share of the input disturbance kept per sample (``'input-kalman'`` only).
 
     Returns
     -------
@@ -626,5 +634,6 @@ def bias_estimator(mode, model, n_output_lags, gains=(0.0, 1.0), n_input_history
     if mode == "input-kalman":
         if n_input_history is None:
             raise ValueError("`n_input_history` is required by 'input-kalman'; got None.")
-        return InputDisturbanceFilter(model, n_output_lags, n_input_history, *gains)
+        return InputDisturbanceFilter(model, n_output_lags, n_input_history, *gains,
+                                      retention=retention)
     return ModelKalmanFilter(model, n_output_lags, *gains)

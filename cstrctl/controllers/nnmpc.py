@@ -117,6 +117,10 @@ class NNMPCConfig(MPCConfig):
         ``'input-kalman'``: variance per sample ((mol/l)^2) of the random walk of the
         output drift ``b d_u`` the input disturbance causes (``b`` the model's one-step
         sensitivity); 0 makes ``'input-kalman'`` the ``'kalman'`` filter.
+    input_disturbance_time : float, optional
+        ``'input-kalman'``: time constant (s) with which the input disturbance decays, so
+        that a lasting offset ends in ``d`` (what the peak guard's reachable maximum
+        adds); None keeps it.
     matlab_iterations : int, default=2
         Iterations per sample of the ``'matlab'`` method, at most
         :data:`~cstrctl.controllers.config.MAX_ITER`.
@@ -136,6 +140,7 @@ class NNMPCConfig(MPCConfig):
     disturbance_noise: float = 1e-3
     measurement_noise: float = 4e-4
     input_disturbance_noise: float = 1e-6
+    input_disturbance_time: float | None = None
     matlab_iterations: int = 2
     matlab_alpha: float = 1e-3
     n_output_lags: int | None = None
@@ -156,6 +161,8 @@ class NNMPCConfig(MPCConfig):
                      "input_disturbance_noise"):
             check_finite_positive(name, getattr(self, name),
                                   allow_zero=name in ("state_noise", "input_disturbance_noise"))
+        if self.input_disturbance_time is not None:
+            check_finite_positive("input_disturbance_time", self.input_disturbance_time)
         if self.bias_correction not in BIAS_CORRECTIONS:
             raise ValueError(f"`bias_correction` must be one of {BIAS_CORRECTIONS}; got "
                              f"{self.bias_correction!r}.")
@@ -260,8 +267,10 @@ class NNMPC(PredictiveController):
         else:
             gains = random_walk_gains(config.state_noise, config.disturbance_noise,
                                       config.measurement_noise)
+        retention = (1.0 if config.input_disturbance_time is None
+                     else float(np.exp(-config.dt / config.input_disturbance_time)))
         self._estimator = bias_estimator(config.bias_correction, model, self._na, gains,
-                                         n_input_history=self._nu_hist)
+                                         n_input_history=self._nu_hist, retention=retention)
         self._guard = None
         if config.peak_margin is not None:
             # the model's own steady-state map, its peak on the branch of the nominal
@@ -375,10 +384,11 @@ class NNMPC(PredictiveController):
         # the model's map plus the disturbance estimate of a free-run estimator
         # ('parallel', 'kalman'); 'none' and 'one-step' keep the model's map as it is
         offset = self._estimator.bias if self._estimator.offsets_the_model else 0.0
-        # an input disturbance moves the map's peak input (not its peak) by -d_u
-        shift = self._estimator.input_offset
+        # the guard reads the model's map at the applied inputs, whatever the input
+        # disturbance (a transient d_u that moved the peak input engaged and latched it
+        # at setpoints the plant reaches)
         engaged = (self._guard is not None
-                   and self._u_lagged + shift >= self._guard.u_peak - PEAK_INPUT_BAND)
+                   and self._u_lagged >= self._guard.u_peak - PEAK_INPUT_BAND)
         r = self._take_reference(r)
         # once engaged, and once limited, the guard stays so until the setpoint changes:
         # its switches move the input, which moves the lagged input and the disturbance
@@ -392,8 +402,6 @@ class NNMPC(PredictiveController):
         if self._u_cap is None and self._latched[2]:
             self._u_cap = self._guard.u_peak
         self._latched = (setpoint, engaged, self._u_cap is not None)
-        if self._u_cap is not None:
-            self._u_cap -= shift
         solution = self._solve(r, self.u_last)
         self._u_cap = None
         if solution.success:
