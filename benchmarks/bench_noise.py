@@ -7,8 +7,13 @@ tests and ``cstrctl run`` fit it; cached as ``.npz``), and prints one row per sc
 sigma x seed x controller: IAE, TV(u), failed steps and their ratios to the linear MPC's,
 then per scenario x sigma the mean over the seeds and whether the targets hold (TV(u) <=
 1.2x and IAE <= 1x the linear MPC's, no failed step). ``--nominal`` adds the noise-free
-``steps``, ``matlab-demo`` and ``near-peak`` runs with the ideal NMPC (IAE ratio, peak
-overshoot).
+``steps``, ``matlab-demo``, ``near-peak`` and ``falling-branch`` runs with the ideal NMPC
+(IAE ratio, peak overshoot; the ``disturbance`` preset is itself noisy, sigma 0.02).
+
+Measured (tank control model, seeds 0-9, mean; ``--seeds 0 1 2 3 4 5 6 7 8 9``): the
+default ``'kalman'`` misses IAE on disturbance 0.01 (1.200x) and steps 0.01 / 0.02
+(1.003x, 1.001x); ``'input-kalman'`` meets every cell but steps 0.01 (47.597 vs 47.573)
+and 0.02 (47.851 vs 47.848), at TV(u) 0.72-0.87x; ``input-kalman,rho=0.5`` meets all 18.
 
 Variants (``--controllers``): a ``bias_correction`` (``kalman``, ``input-kalman``,
 ``parallel``, ``none``) followed by comma-separated settings:
@@ -44,7 +49,7 @@ from cstrctl.simulation import run_closed_loop
 
 DEFAULT_MODEL = Path("/tmp/cstrctl-bench-noise-control-model.npz")
 BASES = ("disturbance", "steps")
-NOMINAL = ("steps", "matlab-demo", "near-peak")
+NOMINAL = ("steps", "matlab-demo", "near-peak", "falling-branch")
 #: The NNMPC's default move penalty (``MPCConfig.rho``).
 RHO = NNMPCConfig().rho
 
