@@ -5,6 +5,7 @@ import pytest
 
 from cstrctl.controllers import NNMPC, NNMPCConfig
 from cstrctl.controllers.estimators import (
+    MAX_INPUT_OFFSET,
     MIN_INPUT_SENSITIVITY,
     InputDisturbanceFilter,
     ModelKalmanFilter,
@@ -147,6 +148,21 @@ def test_the_sensitivity_is_floored():
     assert est.sensitivity == 0.0
     est.correct(1e-3)
     assert est.input_offset == pytest.approx(0.1 * 1e-3 / MIN_INPUT_SENSITIVITY)
+
+
+def test_the_input_disturbance_is_bounded_and_d_takes_the_rest():
+    # a model whose output does not depend on its input: d_u stops at its bound and d
+    # alone explains the offset
+    model = Square(0.5, 0.0)
+    est = InputDisturbanceFilter(model, 1, 1, *trend_gains(1e-4, 1e-4, 1e-3, 4e-4))
+    est.reset(0.0)
+    y = 2.0          # the model stays at 0
+    u_past = np.ones(1)
+    for _ in range(3000):
+        est.correct(y)
+        est.predict(None, u_past, 1.0)
+    assert est.input_offset == MAX_INPUT_OFFSET
+    assert est.bias == pytest.approx(2.0, abs=1e-8)
 
 
 def test_input_kalman_needs_the_input_history():

@@ -22,14 +22,20 @@ import numpy as np
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl.controllers._history import push
 
-__all__ = ["MIN_INPUT_SENSITIVITY", "DisturbanceKalmanFilter", "InputDisturbanceFilter",
-           "ModelKalmanFilter", "NoBias", "OneStepBias", "ParallelModelBias",
-           "bias_estimator", "random_walk_gains", "trend_gains"]
+__all__ = ["MAX_INPUT_OFFSET", "MIN_INPUT_SENSITIVITY", "DisturbanceKalmanFilter",
+           "InputDisturbanceFilter", "ModelKalmanFilter", "NoBias", "OneStepBias",
+           "ParallelModelBias", "bias_estimator", "random_walk_gains", "trend_gains"]
 
 #: Smallest one-step sensitivity ``dy(k+1)/du(k)`` ((mol/l) / (l/s)) by which
 #: :class:`InputDisturbanceFilter` divides an output increment to make it an input; the
 #: plant's is 0.0026-0.33 over ``0 <= w1 <= 4`` (0.023 at ``w1 = 1``).
 MIN_INPUT_SENSITIVITY = 1e-3
+
+#: Largest input disturbance ``|d_u|`` (l/s) :class:`InputDisturbanceFilter` estimates; ``d``
+#: takes what it cannot explain. Unbounded, ``d_u`` ran away where the model cannot explain
+#: an offset by its input (Cb1 x1.2 on the low-input branch: ``d_u`` 440 l/s, the model far
+#: outside its data, the loop pinned at 21.5 with offset 11.5).
+MAX_INPUT_OFFSET = 0.5
 
 
 class DisturbanceKalmanFilter:
@@ -490,8 +496,9 @@ class InputDisturbanceFilter(ModelKalmanFilter):
     ``drift_gain e / b``, ``b`` the model's one-step sensitivity ``dy(k+1)/du(k)`` at the
     last step (at least :data:`MIN_INPUT_SENSITIVITY`): the filter estimates the drift
     ``w = b d_u`` of the output the disturbance causes (:func:`trend_gains`) and turns it
-    into an input. ``d`` keeps the loop offset-free where ``d_u`` cannot explain an offset
-    (at the peak, the steady-state gain is zero).
+    into an input, at most :data:`MAX_INPUT_OFFSET` in size. ``d`` keeps the loop
+    offset-free where ``d_u`` cannot explain an offset (at the peak, the steady-state gain
+    is zero).
 
     Parameters
     ----------
@@ -555,7 +562,8 @@ class InputDisturbanceFilter(ModelKalmanFilter):
         super().correct(y_measured)
         if self.sensitivity is not None:
             b = max(self.sensitivity, MIN_INPUT_SENSITIVITY)
-            self.input_offset += self.drift_gain * innovation / b
+            offset = self.input_offset + self.drift_gain * innovation / b
+            self.input_offset = min(max(offset, -MAX_INPUT_OFFSET), MAX_INPUT_OFFSET)
 
     def inputs(self, u_past):
         """The model's input history: the applied inputs plus ``d_u`` at each of them.
