@@ -118,7 +118,7 @@ def _add_model_option(p):
     p.add_argument("--model", metavar="MODEL.npz",
                    help="NARX model of the NNMPC (NARXModel.save, e.g. DIR/models/"
                         "control.npz of a run); without it the run's control model is "
-                        "fitted as `cstrctl run` does (about 20 s on two cores)")
+                        "fitted as `cstrctl run` does (about 10 CPU s)")
     p.add_argument("--config", metavar="FILE.toml",
                    help="the run's configuration file (as `cstrctl run --config`): plant, "
                         "records, models, controllers and scenario settings")
