@@ -1,6 +1,7 @@
 """The NNMPC's noise-robust estimate (issue 14 item 2) and its closed-loop targets.
 
-Fast tests check the ``'kalman'`` estimate against truth: its gains solve the scalar
+Fast tests check the ``'kalman'`` estimate against truth (``'input-kalman'``, the
+default, in test_estimators_input.py): its gains solve the scalar
 Riccati equation, it is ``'parallel'`` for the gains (0, 1), it removes a constant output
 offset and its disturbance estimate has the variance the filter predicts under white
 noise. The slow tier runs the default NNMPC on its control model against the linear MPC
@@ -16,6 +17,7 @@ import pytest
 from cstrctl import CSTR
 from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, NNMPCConfig
 from cstrctl.controllers.estimators import (
+    InputDisturbanceFilter,
     ModelKalmanFilter,
     ParallelModelBias,
     bias_estimator,
@@ -110,10 +112,10 @@ def test_filter_variances_are_checked(name, value):
         NNMPCConfig(**{name: value})
 
 
-def test_the_default_estimate_is_the_kalman_filter():
-    assert NNMPCConfig().bias_correction == "kalman"
+def test_the_default_estimate_is_the_input_disturbance_filter():
+    assert NNMPCConfig().bias_correction == "input-kalman"
     ctrl = NNMPC(AffineModel(), NNMPCConfig(peak_margin=None))
-    assert isinstance(ctrl._estimator, ModelKalmanFilter)
+    assert isinstance(ctrl._estimator, InputDisturbanceFilter)
 
 
 # ------------------------------------------------------------------ the slow tier
@@ -136,17 +138,16 @@ def test_noisy_moves_within_1_2x_the_linear_mpc(control_model, base, sigma):
     assert tv <= 1.2 * tv_l, (tv, tv_l)
 
 
-_MISS = pytest.mark.xfail(strict=False, reason="issue 14 item 2 missed (mean of seeds 0-2): "
-                         "disturbance IAE +13-15 % over the linear MPC; steps +0.15 % at 0.01, "
-                         "+0.05 % at 0.02 (helper's model), and 49.40 vs 48.55 (+1.7 %) at "
-                         "0.05 with the one-BLAS-thread model; the control model's "
-                         "short-horizon gain is about half the plant's")
+_MISS = pytest.mark.xfail(strict=False, reason="issue 14 item 2 missed on steps (mean of "
+                         "seeds 0-2, tank control model, 'input-kalman'): +0.04 % at 0.01 and "
+                         "+0.002 % at 0.02 (47.560 vs 47.543, 47.779 vs 47.778)")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("base, sigma", [
-    *(pytest.param("disturbance", s, marks=_MISS) for s in NOISE_LEVELS),
-    *(pytest.param("steps", s, marks=_MISS) for s in NOISE_LEVELS)])
+    *(("disturbance", s) for s in NOISE_LEVELS),
+    pytest.param("steps", 0.01, marks=_MISS), pytest.param("steps", 0.02, marks=_MISS),
+    ("steps", 0.05)])
 def test_noisy_iae_at_most_the_linear_mpc(control_model, base, sigma):
     scs = noise_scenarios(base, levels=(sigma,), seeds=(0, 1, 2))
     iae, _, _ = _mean_metrics(lambda: NNMPC(control_model), scs)
@@ -156,10 +157,7 @@ def test_noisy_iae_at_most_the_linear_mpc(control_model, base, sigma):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [
-    pytest.param("steps", marks=pytest.mark.xfail(
-        strict=False, reason="issue 14 item 5: 48.67 vs the ideal's 47.29 (+2.9 %) in the "
-        "default run since the Kalman estimate (47.62 with 'none'), which trusts the "
-        "model's free run through the long saturations")),
+    "steps",
     "falling-branch"])
 def test_nominal_iae_within_2_percent_of_the_ideal(control_model, name):
     sc = [scenario(name)]
@@ -170,9 +168,9 @@ def test_nominal_iae_within_2_percent_of_the_ideal(control_model, name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 14 item 5 missed on near-peak (+36 %, "
-                                       "overshoot 20 % vs the linear MPC's 6.5 %): the "
-                                       "control model's fast gain there is half the plant's")
+@pytest.mark.xfail(strict=False, reason="issue 14 item 5 missed on near-peak: 0.384 vs "
+                                       "the ideal's 0.360 (+6.7 %; overshoot 0.59 %, the "
+                                       "ideal's 0.96 %, the linear MPC's 6.5 %)")
 def test_near_peak_within_2_percent_of_the_ideal(control_model):
     sc = [scenario("near-peak")]
     iae, _, _ = _mean_metrics(lambda: NNMPC(control_model), sc)

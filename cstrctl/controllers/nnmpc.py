@@ -82,9 +82,10 @@ class NNMPCConfig(MPCConfig):
         :data:`~cstrctl.controllers.config.MAX_ITER`.
     tol : float, default=1e-6
         Tolerance on the moves (its square on the cost).
-    bias_correction : {'none', 'one-step', 'parallel', 'kalman', 'input-kalman'}, default='kalman'
+    bias_correction : str, default='input-kalman'
         Output-bias (disturbance) correction, a constant ``d`` added to every prediction
-        (the estimators of :mod:`cstrctl.controllers.estimators`):
+        (the estimators of :mod:`cstrctl.controllers.estimators`), one of ``'none'``,
+        ``'one-step'``, ``'parallel'``, ``'kalman'`` and ``'input-kalman'``:
 
         - ``'none'``: predictions start from the measured outputs (MATLAB's toolbox).
         - ``'one-step'``: ``d = y(k) - yhat(k | k-1)``, the measured output minus the
@@ -135,7 +136,7 @@ class NNMPCConfig(MPCConfig):
     method: str = DEFAULT_METHOD
     max_iter: int = 200
     tol: float = 1e-6
-    bias_correction: str = "kalman"
+    bias_correction: str = "input-kalman"
     state_noise: float = 1e-4
     disturbance_noise: float = 1e-3
     measurement_noise: float = 4e-4
