@@ -88,29 +88,41 @@ def test_joblib_parallel_runs_before_and_after():
 
 
 def _interrupt_here_or_sleep(i, parent, folder, pause):
-    """In the parent: Ctrl-C; on a worker: sleep, then leave a file named after the task."""
+    """In the parent: Ctrl-C; on a worker: say it started, sleep, then leave a file named
+    after the task."""
     if os.getpid() == parent:
         raise KeyboardInterrupt
+    (folder / "started").mkdir(exist_ok=True)
     time.sleep(pause)
     (folder / str(i)).write_text("done")
+
+
+def _interrupt_once_a_task_runs(folder):
+    """SIGINT to this process (as Ctrl-C sends it) once a worker has started a task: the
+    parent is then waiting for the workers, however long a loaded machine took to start
+    them."""
+    import signal
+
+    deadline = time.monotonic() + 60.0
+    while not (folder / "started").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.kill(os.getpid(), signal.SIGINT)
 
 
 @pytest.mark.parametrize("here", [True, False])
 def test_an_interrupt_stops_the_workers_at_once(tmp_path, here):
     # the parent's own task is interrupted (here=True), or the parent is interrupted while
-    # it waits (here=False: SIGINT, as Ctrl-C sends it, from a timer thread)
-    import signal
+    # it waits (here=False: SIGINT from a thread once a worker runs a task)
     import threading
 
     tasks = [(_interrupt_here_or_sleep, (i, os.getpid(), tmp_path, 3.0)) for i in range(6)]
-    timer = None if here else threading.Timer(
-        0.5, os.kill, (os.getpid(), signal.SIGINT))
-    if timer is not None:
-        timer.start()
+    if not here:
+        threading.Thread(target=_interrupt_once_a_task_runs, args=(tmp_path,),
+                         daemon=True).start()
     with pytest.raises(KeyboardInterrupt):
         run_tasks(tasks, 2, here=here)
     time.sleep(4.0)  # a task in flight would have finished by now, had it not been killed
-    assert list(tmp_path.iterdir()) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) in ([], ["started"])
 
 
 @pytest.mark.parametrize(("n_processes", "order", "match"), [

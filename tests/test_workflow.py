@@ -501,6 +501,7 @@ _CHANGES = {
               **{key: narx.CONTROL_PARAMS[key]
                  for key in ("n_output_lags", "n_input_lags", "input_delay")},
               "state_noise": 2e-4, "disturbance_noise": 2e-3, "measurement_noise": 1e-3,
+              "input_disturbance_noise": 2e-6, "input_disturbance_time": 10.0,
               "peak_margin": 0.08},
     "nmpc": {**_MPC_CHANGES, "method": "trf", "substeps": 3, "max_iter": 90, "tol": 1e-6,
              "peak_margin": 0.08},
