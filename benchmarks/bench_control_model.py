@@ -8,7 +8,7 @@ long-hold record as two segments), the model fitted on them, scored on the run's
 record (seed 1: free-run NRMSE, 7-step NRMSE and its ratio to persistence's) and put in
 the run's NNMPC on ``steps`` and ``matlab-demo`` (IAE, gap to the ideal NMPC of the same
 setting), once per output estimate of ``--bias-corrections``
-(:attr:`cstrctl.controllers.NNMPCConfig.bias_correction`; the run's, ``kalman``, unless
+(:attr:`cstrctl.controllers.NNMPCConfig.bias_correction`; the run's default unless
 told), each model fitted once for all of them (issue 10 item 2, issue 14 item 5: how much
 of the gap is the estimate's). ``--scenarios`` adds ``near-peak`` or ``disturbance`` (its
 measurement noise, std 0.02 mol/l, is the preset's) and ``--tv`` prints TV(u) too.
@@ -39,12 +39,16 @@ import numpy as np
 from cstrctl import CSTR
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl._constants import SCENARIOS as ALL_SCENARIOS
+from cstrctl.controllers import NNMPCConfig
 from cstrctl.narx import BLOCK_PARAMS, FILTER_PARAMS, FOCUS_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
 from cstrctl.workflow import RunConfig
 from cstrctl.workflow.stages import control_records, make_controllers, make_record, make_scenarios
 
 SCENARIOS = ("steps", "matlab-demo")
+
+#: The NNMPC's estimate in the run.
+DEFAULT_ESTIMATE = NNMPCConfig().bias_correction
 
 #: The presets a recipe names besides ``control`` (the run's own).
 RECIPES = {"blocks": BLOCK_PARAMS, "filters": FILTER_PARAMS, "focus": FOCUS_PARAMS}
@@ -59,7 +63,7 @@ def recipe_params(config, recipe):
             "random_state": config.models.control.params.get("random_state", 0)}
 
 
-def run_row(config, recipe, plant, ideal, overrides=None, estimates=("kalman",),
+def run_row(config, recipe, plant, ideal, overrides=None, estimates=(DEFAULT_ESTIMATE,),
             names=SCENARIOS):
     """Fit and score one configuration's model once, then close the loop with each output
     estimate in `estimates` on each scenario of `names`; returns the row's figures
@@ -101,9 +105,10 @@ def main(argv=None):
                         help="samples of the long-hold record (the setting's unless told)")
     parser.add_argument("--params", type=json.loads, default=None,
                         help="NARXModel parameters over the recipe's, as a JSON object")
-    parser.add_argument("--bias-corrections", nargs="+", default=["kalman"],
+    parser.add_argument("--bias-corrections", nargs="+", default=[DEFAULT_ESTIMATE],
                         choices=list(BIAS_CORRECTIONS),
-                        help="the NNMPC's output estimates, one row each (default: kalman)")
+                        help=f"the NNMPC's output estimates, one row each (default: "
+                             f"{DEFAULT_ESTIMATE}, the run's)")
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS),
                         choices=list(ALL_SCENARIOS))
     parser.add_argument("--tv", action="store_true", help="print TV(u) in each scenario")

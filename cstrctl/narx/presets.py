@@ -183,11 +183,12 @@ TANK_PARAMS = {"n_output_lags": 1, "n_input_lags": 1, "input_delay": 0,
 #: The NNMPC's prediction model: :data:`TANK_PARAMS`. Measured
 #: (``benchmarks/bench_control_model.py --recipes control``; data seeds 0-4, the seed-1
 #: test record, an AMD EPYC machine): default setting, free runs 0.015-0.028 NRMSE
-#: (seed 1: 0.104), 7-step errors below persistence's / 14, the NNMPC +0.3 % to +2.0 %
-#: of the ideal NMPC's IAE on ``steps`` and -17 % to +1.9 % on ``matlab-demo`` (below
-#: the ideal where the ideal chases the first setpoint, 22.83, above the plant's peak);
-#: ``--quick`` (25 000 long-hold samples), free runs 0.04-0.14, ``steps`` +0.01 % to
-#: +0.65 %, ``matlab-demo`` -39 % to -18 %. The block-mean recipe it replaced
+#: (seed 1: 0.104), 7-step errors below persistence's / 14, the NNMPC (its default
+#: estimate) +0.2 % to +2.7 % of the ideal NMPC's IAE on ``steps`` (+2.7 % at seed 4)
+#: and -17 % to +1.8 % on ``matlab-demo`` (below the ideal where the ideal chases the
+#: first setpoint, 22.83, above the plant's peak); ``--quick`` (25 000 long-hold
+#: samples), free runs 0.04-0.14, ``steps`` +0.04 % to +0.46 %, ``matlab-demo`` -40 % to
+#: -18 %. The block-mean recipe it replaced
 #: (:data:`BLOCK_PARAMS`) free-ran at 0.07-4.1 and was +3 % to +214 % on ``steps``.
 CONTROL_PARAMS = TANK_PARAMS
 
