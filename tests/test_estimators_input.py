@@ -150,6 +150,44 @@ def test_the_sensitivity_is_floored():
     assert est.input_offset == pytest.approx(0.1 * 1e-3 / MIN_INPUT_SENSITIVITY)
 
 
+class DelayedLinear(Linear):
+    """``y(k+1) = a y(k) + b u(k-1) + c``: an input delay of one sample."""
+
+    input_delay = 1
+
+    def predict_horizon(self, y_past, u_past, u_future):
+        n = len(u_future)
+        u_all = np.concatenate([u_past[-1:], u_future])   # u(k-1), u(k), ...
+        y, yhat, dy = y_past[-1], np.empty(n), np.zeros((n, n))
+        for i in range(n):
+            y = self.a * y + self.b * u_all[i] + self.c
+            yhat[i] = y
+            dy[i, :i] = self.b * self.a ** np.arange(i - 1, -1, -1)
+        return yhat, dy
+
+
+@pytest.mark.parametrize("b", [0.5, -0.2])
+def test_a_delayed_models_sensitivity_is_that_of_the_first_output_it_moves(b):
+    # dy(k+1)/du(k) is 0 for an input delay of one sample: the filter takes dy(k+2)/du(k)
+    est = InputDisturbanceFilter(DelayedLinear(0.8, b, 0.0), 1, 1, 0.0, 0.1, 0.5)
+    est.reset(0.0)
+    est.predict(None, np.zeros(1), 1.0)
+    assert est.sensitivity == pytest.approx(b)
+    est.correct(est.y_model[-1] + 1e-3)
+    assert est.input_offset == pytest.approx(0.1 * 1e-3 / b)
+
+
+@pytest.mark.parametrize("sensitivity", [-1e-4, -0.3])
+def test_a_negative_sensitivity_keeps_its_sign(sensitivity):
+    # beyond the peak the gain is negative: d_u moves against the innovation, floored in size
+    est = InputDisturbanceFilter(Linear(0.5, sensitivity, 0.0), 1, 1, 0.0, 0.1, 0.5)
+    est.reset(0.0)
+    est.predict(None, np.zeros(1), 1.0)
+    est.correct(est.y_model[-1] + 1e-3)
+    b = min(sensitivity, -MIN_INPUT_SENSITIVITY)
+    assert est.input_offset == pytest.approx(0.1 * 1e-3 / b)
+
+
 def test_the_input_disturbance_is_bounded_and_d_takes_the_rest():
     # a model whose output does not depend on its input: d_u stops at its bound and d
     # alone explains the offset

@@ -17,6 +17,8 @@ advanced with each applied input, as do-mpc keeps its estimators in ``do_mpc/est
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cstrctl._constants import BIAS_CORRECTIONS
@@ -493,8 +495,9 @@ class InputDisturbanceFilter(ModelKalmanFilter):
     the predictions carry its effect through the model's own dynamics instead of holding
     the present offset constant. Each measurement's innovation ``e = y - (y_model + d)``
     corrects the newest model output, the output disturbance ``d`` and ``d_u`` by
-    ``drift_gain e / b``, ``b`` the model's one-step sensitivity ``dy(k+1)/du(k)`` at the
-    last step (at least :data:`MIN_INPUT_SENSITIVITY`): the filter estimates the drift
+    ``drift_gain e / b``, ``b`` the model's sensitivity ``dy(k+1+nk)/du(k)`` at the last
+    step (``nk`` its input delay; at least :data:`MIN_INPUT_SENSITIVITY` in size, its sign
+    kept): the filter estimates the drift
     ``w = b d_u`` of the output the disturbance causes (:func:`trend_gains`) and turns it
     into an input, at most :data:`MAX_INPUT_OFFSET` in size. ``d`` keeps the loop
     offset-free where ``d_u`` cannot explain an offset (at the peak, the steady-state gain
@@ -560,8 +563,9 @@ class InputDisturbanceFilter(ModelKalmanFilter):
         """
         innovation = y_measured - self.y_model[-1] - self.bias
         super().correct(y_measured)
-        if self.sensitivity is not None:
-            b = max(self.sensitivity, MIN_INPUT_SENSITIVITY)
+        if self.sensitivity is not None:  # at least MIN_INPUT_SENSITIVITY, its sign kept
+            b = math.copysign(max(abs(self.sensitivity), MIN_INPUT_SENSITIVITY),
+                              self.sensitivity)
             offset = self.input_offset + self.drift_gain * innovation / b
             self.input_offset = min(max(offset, -MAX_INPUT_OFFSET), MAX_INPUT_OFFSET)
 
@@ -591,10 +595,13 @@ class InputDisturbanceFilter(ModelKalmanFilter):
         u : float
             The input applied over the coming sample.
         """
+        # u reaches the output after the model's input delay: the sensitivity is that of
+        # the first output it moves, the input held until then
+        delay = getattr(self.model, "input_delay", 0) or 0
         yhat, dy = self.model.predict_horizon(self.y_model, self.inputs(u_past),
-                                              np.array([u + self.input_offset]))
+                                              np.full(delay + 1, u + self.input_offset))
         self.y_next = float(yhat[0])
-        self.sensitivity = float(dy[0, 0])
+        self.sensitivity = float(dy[delay, 0])
         push(self.y_model, self.y_next)
         push(self._offsets, self.input_offset)
         self.input_offset *= self.retention
