@@ -100,6 +100,14 @@ def test_from_a_dip_the_guard_climbs_the_rising_branch(u_peak, dip):
     assert guard.u_peak == pytest.approx(u_peak) and guard.y_peak == pytest.approx(21.0)
 
 
+@pytest.mark.parametrize(("y", "start", "peak"), [
+    ([3.0, 2.0, 2.0, 2.5, 1.0], 1, 3), ([1.0, 2.0, 2.0, 2.0, 0.5], 1, 3),
+    ([1.0, 2.5, 2.0, 2.0, 3.0], 2, 4)])
+def test_the_climb_crosses_plateaus(y, start, peak):
+    from cstrctl.controllers._reachable import _branch_peak
+    assert _branch_peak(np.array(y), start) == peak
+
+
 @pytest.mark.parametrize("offset", [-2.0, -0.3, 0.0, 0.4])
 def test_guard_limits_only_setpoints_above_the_estimated_maximum(offset):
     u = np.linspace(0.0, 4.0, 41)
@@ -301,7 +309,7 @@ def test_the_nnmpc_holds_every_reachable_setpoint(control_model, mismatch):
                                                ("near-peak", 0.0, 0), ("disturbance", 0.0, 0),
                                                ("falling-branch", 0.0, 0), ("steps", 0.05, 1),
                                                ("disturbance", 0.05, 2)])
-def test_the_nnmpc_guard_never_acts_on_the_nominal_plant(control_model, name, sigma, seed):
+def test_the_nnmpc_guard_acts_only_above_the_nominal_peak(control_model, name, sigma, seed):
     # the default guard limits only setpoints the nominal plant cannot hold (matlab-demo's
     # above the peak), and where every setpoint is reachable it changes no input (its peak
     # on the operating branch of the model's map: a block-mean model's map had a spurious

@@ -256,7 +256,7 @@ def _branch_peak(y, start):
         return int(np.argmax(y))
     step = 1 if start + 1 < y.size and y[start + 1] >= y[start] else -1
     i = start
-    while 0 <= i + step < y.size and y[i + step] > y[i]:
+    while 0 <= i + step < y.size and y[i + step] >= y[i]:     # over plateaus too
         i += step
     return i
 
