@@ -71,7 +71,7 @@ def control_model(path=None, recipe="tank"):
               f"{hashlib.sha1(key.encode()).hexdigest()[:10]}.npz")
     if os.path.exists(cached):
         return NARXModel.load(cached)
-    print(f"fitting the {recipe} control model (about 20 s on idle cores), cached as "
+    print(f"fitting the {recipe} control model (about 10 CPU s), cached as "
           f"{cached}")
     train = concatenate_records([generate_identification_data(IdentificationConfig(**c))
                                  for c in CONTROL_DATA])

@@ -17,8 +17,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("name", [
     pytest.param("steps", marks=pytest.mark.xfail(
-        strict=False, reason="IAE 47.54 vs the ideal's 47.29 (+0.5 %) holds, but the "
-        "NNMPC ends the segment at 18.5 0.0117 off (> 0.01; the ideal settles)")),
+        strict=False, reason="IAE within 2 % of the ideal's holds (the default run: 47.37 "
+        "vs 47.29), but the NNMPC may end the segment at 18.5 more than 0.01 off (0.0117 "
+        "with the 'kalman' estimate), where the ideal settles")),
     "matlab-demo"])
 def test_nnmpc_is_close_to_the_ideal_nmpc(control_model, name):
     plant = CSTR()

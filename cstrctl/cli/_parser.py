@@ -101,7 +101,7 @@ def _add_run(subparsers):
                         "[sweep], [mpc], [nnmpc], [nmpc], [lmpc], [pi], [scenarios])")
     p.add_argument("--out", help="output folder (reports/)")
     p.add_argument("--quick", action="store_true",
-                   help="smaller data and shorter scenarios (about 20 s on two cores)")
+                   help="smaller data and shorter scenarios (about 30 s on two cores)")
 
 
 def _add_notebooks(subparsers):
@@ -182,7 +182,7 @@ def _add_fit(subparsers):
     p.add_argument("--preset", choices=MODEL_PRESETS, default=MODEL_PRESETS[0],
                    help="the run's models: paper: 4-7-1 one-step LM at the data's dt; best: "
                         "the best recipe (40 input lags at 5 s); control: the NNMPC's model "
-                        f"(input block means, k-step LM) ({MODEL_PRESETS[0]})")
+                        f"(a tank filter of the input, one-step LM) ({MODEL_PRESETS[0]})")
     p.add_argument("--hidden", type=int, help="hidden units")
     p.add_argument("--na", type=int, help="output lags")
     p.add_argument("--nb", type=int, help="input lags")

@@ -53,7 +53,7 @@ __all__ = ["MAX_LAG", "block_lengths", "block_matrix", "filter_weights", "input_
 
 #: Largest lag order, input delay, block count and block length, and largest input
 #: history ``n_input_lags + input_delay + sum of the block lengths`` (samples at the
-#: model's sample time). The control model reads 1002 past inputs.
+#: model's sample time). The control model reads 3000 past inputs (its tank window).
 MAX_LAG = 10_000
 
 

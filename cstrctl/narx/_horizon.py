@@ -243,8 +243,9 @@ def _tank_windows(u_ext, a, b, L, tb, tc):
 class HorizonContext:
     """The past of one controller step, reused by every prediction of the step's plans.
 
-    Made by :func:`prepare_horizon` (:meth:`NARXModel.prepare_horizon`); holds copies, so
-    the caller's histories may change afterwards.
+    Made by :func:`prepare_horizon` (:meth:`NARXModel.prepare_horizon`); holds copies of
+    the caller's histories, so they may change afterwards (the tank state ``S_tank`` is a
+    view of the windows :class:`TankWindows` carries to the next step: never written).
 
     Parameters
     ----------

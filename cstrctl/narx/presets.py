@@ -102,7 +102,7 @@ def fit_best_model(train=None, *, random_state=0, **overrides):
 #: errors of windows every 25 samples (5 s, the horizon over which the level's effect on
 #: the gain shows). Why not the default: its free run and closed loop depend on the data
 #: seed and on the machine's floating-point round-off (``benchmarks/bench_control_model.py
-#: --recipes blocks tank``, issue 10): on the seed-1 test record free runs of 0.07-4.1
+#: --recipes blocks control``, issue 10): on the seed-1 test record free runs of 0.07-4.1
 #: NRMSE over data seeds 0-4 on one CPU (0.10-1.5 on another), the NNMPC +3 % to +214 %
 #: of the ideal NMPC's IAE on ``steps``; the block means give the level a time constant
 #: fixed in advance, so the model must read it from the output's slope.
