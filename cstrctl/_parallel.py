@@ -99,8 +99,9 @@ def run_tasks(tasks, n_processes, order=None, *, here=True):
         while here and (i := take()) is not None:
             function, args = tasks[i]
             results[i] = function(*args)
-        for thread in feeders:
-            thread.join()
+        for thread in feeders:  # in short waits: a Ctrl-C that the kernel handed to
+            while thread.is_alive():  # another thread is seen by this one at once
+                thread.join(0.05)
     except BaseException as exc:
         with lock:
             errors.insert(0, exc)

@@ -97,30 +97,35 @@ def _interrupt_here_or_sleep(i, parent, folder, pause):
     (folder / str(i)).write_text("done")
 
 
-def _interrupt_once_a_task_runs(folder):
-    """SIGINT to this process (as Ctrl-C sends it) once a worker has started a task: the
-    parent is then waiting for the workers, however long a loaded machine took to start
-    them."""
+def _interrupt_once_a_task_runs(folder, to_the_process):
+    """SIGINT (as Ctrl-C sends it) once a worker has started a task, so the parent is
+    waiting for the workers however long a loaded machine took to start them: to the
+    process (the kernel picks the thread) or to this thread, not the main one (what the
+    kernel may do: the main thread must still see it at once)."""
     import signal
+    import threading
 
     deadline = time.monotonic() + 60.0
     while not (folder / "started").exists() and time.monotonic() < deadline:
         time.sleep(0.01)
-    os.kill(os.getpid(), signal.SIGINT)
+    if to_the_process:
+        os.kill(os.getpid(), signal.SIGINT)
+    else:
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)
 
 
-@pytest.mark.parametrize("here", [True, False])
+@pytest.mark.parametrize("here", [True, "process", "thread"])
 def test_an_interrupt_stops_the_workers_at_once(tmp_path, here):
     # the parent's own task is interrupted (here=True), or the parent is interrupted while
-    # it waits (here=False: SIGINT from a thread once a worker runs a task)
+    # it waits (SIGINT from a thread once a worker runs a task)
     import threading
 
     tasks = [(_interrupt_here_or_sleep, (i, os.getpid(), tmp_path, 3.0)) for i in range(6)]
-    if not here:
-        threading.Thread(target=_interrupt_once_a_task_runs, args=(tmp_path,),
-                         daemon=True).start()
+    if here is not True:
+        threading.Thread(target=_interrupt_once_a_task_runs,
+                         args=(tmp_path, here == "process"), daemon=True).start()
     with pytest.raises(KeyboardInterrupt):
-        run_tasks(tasks, 2, here=here)
+        run_tasks(tasks, 2, here=here is True)
     time.sleep(4.0)  # a task in flight would have finished by now, had it not been killed
     assert sorted(p.name for p in tmp_path.iterdir()) in ([], ["started"])
 
