@@ -87,47 +87,59 @@ def test_joblib_parallel_runs_before_and_after():
         assert [v for v, _ in run_tasks(tasks, 2)] == [0, 1, 4, 9]
 
 
-def _interrupt_here_or_sleep(i, parent, folder, pause):
-    """In the parent: Ctrl-C; on a worker: say it started, sleep, then leave a file named
-    after the task."""
+#: A fresh parent process, as `cstrctl run` is one: the suite's own process carries state
+#: of earlier tests (joblib's reusable executor, coverage's tracer) in which CI's SIGINT
+#: did not reach the waiting parent, so each case runs in a new interpreter. argv: the
+#: case (here, process, thread) and the folder the tasks write to.
+_INTERRUPT_SCRIPT = """
+import os, signal, sys, threading, time
+from pathlib import Path
+from cstrctl._parallel import run_tasks
+
+case, folder = sys.argv[1], Path(sys.argv[2])
+parent = os.getpid()
+
+def task(i):
     if os.getpid() == parent:
-        raise KeyboardInterrupt
+        raise KeyboardInterrupt          # Ctrl-C in the parent's own task
     (folder / "started").mkdir(exist_ok=True)
-    time.sleep(pause)
+    time.sleep(3.0)
     (folder / str(i)).write_text("done")
 
-
-def _interrupt_once_a_task_runs(folder, to_the_process):
-    """SIGINT (as Ctrl-C sends it) once a worker has started a task, so the parent is
-    waiting for the workers however long a loaded machine took to start them: to the
-    process (the kernel picks the thread) or to this thread, not the main one (what the
-    kernel may do: the main thread must still see it at once)."""
-    import signal
-    import threading
-
-    deadline = time.monotonic() + 60.0
-    while not (folder / "started").exists() and time.monotonic() < deadline:
+def interrupt_once_a_task_runs():
+    while not (folder / "started").exists():
         time.sleep(0.01)
-    if to_the_process:
-        os.kill(os.getpid(), signal.SIGINT)
-    else:
+    if case == "process":                # the kernel picks the thread
+        os.kill(parent, signal.SIGINT)
+    else:                                # delivered to this thread, not the main one
         signal.pthread_kill(threading.get_ident(), signal.SIGINT)
 
+if case != "here":
+    threading.Thread(target=interrupt_once_a_task_runs, daemon=True).start()
+try:
+    run_tasks([(task, (i,)) for i in range(6)], 2, here=case == "here")
+except KeyboardInterrupt:
+    time.sleep(4.0)   # a task in flight would have finished by now, had it not been killed
+    print("interrupted", sorted(p.name for p in folder.iterdir()))
+else:
+    print("not interrupted")
+"""
 
-@pytest.mark.parametrize("here", [True, "process", "thread"])
-def test_an_interrupt_stops_the_workers_at_once(tmp_path, here):
-    # the parent's own task is interrupted (here=True), or the parent is interrupted while
-    # it waits (SIGINT from a thread once a worker runs a task)
-    import threading
 
-    tasks = [(_interrupt_here_or_sleep, (i, os.getpid(), tmp_path, 3.0)) for i in range(6)]
-    if here is not True:
-        threading.Thread(target=_interrupt_once_a_task_runs,
-                         args=(tmp_path, here == "process"), daemon=True).start()
-    with pytest.raises(KeyboardInterrupt):
-        run_tasks(tasks, 2, here=here is True)
-    time.sleep(4.0)  # a task in flight would have finished by now, had it not been killed
-    assert sorted(p.name for p in tmp_path.iterdir()) in ([], ["started"])
+@pytest.mark.parametrize("case", ["here", "process", "thread"])
+def test_an_interrupt_stops_the_workers_at_once(tmp_path, case):
+    # the parent's own task is interrupted (here), or the parent is interrupted while it
+    # waits (SIGINT once a worker runs a task, to the process or to another thread)
+    import subprocess
+    import sys
+
+    script = tmp_path / "interrupt.py"
+    script.write_text(_INTERRUPT_SCRIPT)
+    folder = tmp_path / "tasks"
+    folder.mkdir()
+    out = subprocess.run([sys.executable, str(script), case, str(folder)], check=True,
+                         capture_output=True, text=True, timeout=120).stdout
+    assert out.split("\n")[-2] in ("interrupted []", "interrupted ['started']"), out
 
 
 @pytest.mark.parametrize(("n_processes", "order", "match"), [
