@@ -87,10 +87,9 @@ def test_joblib_parallel_runs_before_and_after():
         assert [v for v, _ in run_tasks(tasks, 2)] == [0, 1, 4, 9]
 
 
-#: A fresh parent process, as `cstrctl run` is one: the suite's own process carries state
-#: of earlier tests (joblib's reusable executor, coverage's tracer) in which CI's SIGINT
-#: did not reach the waiting parent, so each case runs in a new interpreter. argv: the
-#: case (here, process, thread) and the folder the tasks write to.
+#: A fresh parent process, as `cstrctl run` is one, with Python's SIGINT handler (a test
+#: suite started in the background inherits SIGINT ignored). argv: the case (here,
+#: process, thread) and the folder the tasks write to.
 _INTERRUPT_SCRIPT = """
 import os, signal, sys, threading, time
 from pathlib import Path
@@ -98,6 +97,10 @@ from cstrctl._parallel import run_tasks
 
 case, folder = sys.argv[1], Path(sys.argv[2])
 parent = os.getpid()
+# Ctrl-C as a terminal's process meets it: a process started in the background by a
+# shell without job control (CI's scripts) inherits SIGINT ignored, and Python then
+# installs no KeyboardInterrupt handler
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 def task(i):
     if os.getpid() == parent:
