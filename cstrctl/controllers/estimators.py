@@ -132,6 +132,40 @@ class DisturbanceKalmanFilter:
         self.dx = self.A @ self.dx + self.B * (u - self.u_op)
 
 
+def _held_input_prediction(estimator, context, y_past, u_past, u, n):
+    """The estimator model's predictions with the input `u` held, `n` or more samples ahead.
+
+    Parameters
+    ----------
+    estimator : OneStepBias
+        The estimator, with its ``model``, ``start`` and ``inputs``.
+    context : HorizonContext or None
+        A context prepared from ``estimator.start(y_past)`` and
+        ``estimator.inputs(u_past)`` (:meth:`~cstrctl.narx.NARXModel.prepare_horizon`),
+        predicting over its own horizon (at least `n`); None predicts `n` samples from
+        scratch.
+    y_past : ndarray
+        Measured outputs, most recent last.
+    u_past : ndarray
+        Applied inputs, most recent last.
+    u : float
+        The input held over the predictions.
+    n : int
+        Samples ahead needed.
+
+    Returns
+    -------
+    yhat : ndarray, shape (N,)
+        Predictions, ``N >= n``.
+    dyhat_du : ndarray, shape (N, N)
+        Their derivatives with respect to the held inputs.
+    """
+    if context is not None and context.n_future >= n:
+        return context.predict(np.full(context.n_future, u))
+    return estimator.model.predict_horizon(estimator.start(y_past), estimator.inputs(u_past),
+                                           np.full(n, u))
+
+
 class NoBias:
     """No output-bias correction (``'none'``): predictions start from the measured outputs.
 
@@ -196,7 +230,7 @@ class NoBias:
         """
         return u_past
 
-    def predict(self, y_past, u_past, u):
+    def predict(self, y_past, u_past, u, context=None):
         """Advance one sample with the applied input `u` (nothing to do).
 
         Parameters
@@ -207,6 +241,10 @@ class NoBias:
             Past inputs before `u`, most recent last.
         u : float
             The input applied over the coming sample.
+        context : HorizonContext, optional
+            The controller's solve of this sample, prepared from ``start(y_past)`` and
+            ``inputs(u_past)`` (:meth:`~cstrctl.narx.NARXModel.prepare_horizon`): the
+            estimators that predict reuse its past instead of preparing it again.
         """
 
 
@@ -256,7 +294,7 @@ class OneStepBias(NoBias):
         if self.y_next is not None:
             self.bias = y_measured - self.y_next
 
-    def predict(self, y_past, u_past, u):
+    def predict(self, y_past, u_past, u, context=None):
         """Predict the next measurement from the histories and the applied input `u`.
 
         Parameters
@@ -267,9 +305,11 @@ class OneStepBias(NoBias):
             Past inputs before `u`, most recent last.
         u : float
             The input applied over the coming sample.
+        context : HorizonContext, optional
+            As :meth:`NoBias.predict`.
         """
-        # one-step prediction of the next output from the measured start, no bias
-        yhat, _ = self.model.predict_horizon(self.start(y_past), u_past, np.array([u]))
+        # one-step prediction of the next output from the model's start, no bias
+        yhat, _ = _held_input_prediction(self, context, y_past, u_past, u, 1)
         self.y_next = float(yhat[0])
 
 
@@ -340,7 +380,7 @@ class ParallelModelBias(OneStepBias):
         """
         return self.y_model
 
-    def predict(self, y_past, u_past, u):
+    def predict(self, y_past, u_past, u, context=None):
         """Run the parallel model one sample on the applied input `u`.
 
         Parameters
@@ -351,8 +391,10 @@ class ParallelModelBias(OneStepBias):
             Past inputs before `u`, most recent last.
         u : float
             The input applied over the coming sample.
+        context : HorizonContext, optional
+            As :meth:`NoBias.predict`.
         """
-        super().predict(y_past, u_past, u)
+        super().predict(y_past, u_past, u, context)
         push(self.y_model, self.y_next)
 
 
@@ -583,7 +625,7 @@ class InputDisturbanceFilter(ModelKalmanFilter):
         """
         return u_past + self._offsets
 
-    def predict(self, y_past, u_past, u):
+    def predict(self, y_past, u_past, u, context=None):
         """Run the model one sample on the applied input `u` plus ``d_u``.
 
         Parameters
@@ -594,12 +636,14 @@ class InputDisturbanceFilter(ModelKalmanFilter):
             Applied inputs before `u`, most recent last.
         u : float
             The input applied over the coming sample.
+        context : HorizonContext, optional
+            As :meth:`NoBias.predict`.
         """
         # u reaches the output after the model's input delay: the sensitivity is that of
         # the first output it moves, the input held until then
         delay = getattr(self.model, "input_delay", 0) or 0
-        yhat, dy = self.model.predict_horizon(self.y_model, self.inputs(u_past),
-                                              np.full(delay + 1, u + self.input_offset))
+        yhat, dy = _held_input_prediction(self, context, y_past, u_past,
+                                          u + self.input_offset, delay + 1)
         self.y_next = float(yhat[0])
         self.sensitivity = float(dy[delay, 0])
         push(self.y_model, self.y_next)

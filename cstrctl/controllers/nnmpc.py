@@ -272,6 +272,7 @@ class NNMPC(PredictiveController):
                      else float(np.exp(-config.dt / config.input_disturbance_time)))
         self._estimator = bias_estimator(config.bias_correction, model, self._na, gains,
                                          n_input_history=self._nu_hist, retention=retention)
+        self._step_context = None  # the solve's context of this sample, for the estimate
         self._guard = None
         if config.peak_margin is not None:
             # the model's own steady-state map, its peak on the branch of the nominal
@@ -310,8 +311,9 @@ class NNMPC(PredictiveController):
         prepare = getattr(self.model, "prepare_horizon", None)
         if prepare is None:
             return None
-        return prepare(self._estimator.start(self._y_past),
-                       self._estimator.inputs(self._u_past), self.config.N2)
+        self._step_context = prepare(self._estimator.start(self._y_past),
+                                     self._estimator.inputs(self._u_past), self.config.N2)
+        return self._step_context
 
     def _solve_gauss_newton(self, v0, r_track, u_prev, lb, ub):
         # the whole solve compiled when numba is installed and the model is a NARXModel
@@ -371,15 +373,17 @@ class NNMPC(PredictiveController):
             raise ValueError(f"`y_past` and `u_past` need at least {self._na} and "
                              f"{self._nu_hist} samples; got {y_past.size} and "
                              f"{u_past.size}.")
-        saved = (self._y_past, self._u_past, self._plan, self._estimator)
+        saved = (self._y_past, self._u_past, self._plan, self._estimator, self._step_context)
         # predictions from the given histories, without a bias
         self._y_past, self._u_past, self._plan, self._estimator = y_past, u_past, None, NoBias()
         try:
             return self._solve(r, float(u_past[-1]))
         finally:
-            self._y_past, self._u_past, self._plan, self._estimator = saved
+            (self._y_past, self._u_past, self._plan, self._estimator,
+             self._step_context) = saved
 
     def _compute(self, y_measured, r, x):
+        self._step_context = None   # set by this sample's solve (_prepare)
         self._estimator.correct(y_measured)
         push(self._y_past, y_measured)
         # the model's map plus the disturbance estimate of a free-run estimator
@@ -410,6 +414,9 @@ class NNMPC(PredictiveController):
         return float(solution.u[0]), self._info(solution)
 
     def _commit(self, u):
-        self._estimator.predict(self._y_past, self._u_past, u)
+        # the solve's context holds the past the estimate's one-step prediction starts
+        # from (the same histories, nothing changed since): not prepared again
+        self._estimator.predict(self._y_past, self._u_past, u, self._step_context)
+        self._step_context = None
         push(self._u_past, u)
         self._u_lagged += self._lag * (u - self._u_lagged)
