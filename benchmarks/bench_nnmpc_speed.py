@@ -4,7 +4,7 @@ Runs the closed loop of ``steps`` (600 samples, exact plant,
 ``cstrctl.simulation.run_closed_loop``) for the NNMPC with a control model (``--recipe``:
 ``tank``, :data:`cstrctl.narx.CONTROL_PARAMS` = :data:`cstrctl.narx.TANK_PARAMS`, the
 default, or ``blocks``, :data:`cstrctl.narx.BLOCK_PARAMS`; fitted on the records of
-:data:`cstrctl.narx.CONTROL_DATA` once and cached under /tmp as .npz), the ideal
+:data:`cstrctl.narx.CONTROL_DATA` once and cached as .npz, benchmarks/_control_model.py), the ideal
 NMPC, the linear MPC and, when ``casadi`` is installed (the ``peers`` extra), a CasADi +
 IPOPT NMPC of the true plant: the same cost (N2, Nu, rho, bounds, the first move
 penalised against u(k-1)) on the same RK4 prediction (``substeps`` of the ideal NMPC),
@@ -35,22 +35,19 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
-import json
 import os
 import platform
 import time
-import warnings
 
 import numpy as np
+from _control_model import cached_control_model
 
 from cstrctl import CSTR, __version__
 from cstrctl._compiled import ENV_VAR
 from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, NMPCConfig, _qp
 from cstrctl.controllers import nnmpc as nnmpc_module
 from cstrctl.controllers.base import Controller, StepInfo
-from cstrctl.data import IdentificationConfig, concatenate_records, generate_identification_data
-from cstrctl.narx import BLOCK_PARAMS, CONTROL_DATA, CONTROL_PARAMS, NARXModel, _horizon
+from cstrctl.narx import BLOCK_PARAMS, CONTROL_PARAMS, _horizon
 from cstrctl.narx._kernel import horizon_kernel
 from cstrctl.plant import OUTFLOW_COEFF
 from cstrctl.simulation import run_closed_loop, scenario
@@ -61,25 +58,8 @@ RECIPES = {"tank": CONTROL_PARAMS, "blocks": BLOCK_PARAMS}
 
 def control_model(path=None, recipe="tank"):
     """The NNMPC's control model: loaded from `path`, else the `recipe` fitted on the
-    records of CONTROL_DATA (as :func:`cstrctl.narx.fit_control_model` fits its own)
-    once and cached in /tmp."""
-    if path:
-        return NARXModel.load(path)
-    params = RECIPES[recipe]
-    key = json.dumps([params, CONTROL_DATA, __version__], sort_keys=True, default=str)
-    cached = (f"/tmp/cstrctl-control-model-{recipe}-"
-              f"{hashlib.sha1(key.encode()).hexdigest()[:10]}.npz")
-    if os.path.exists(cached):
-        return NARXModel.load(cached)
-    print(f"fitting the {recipe} control model (about 10 CPU s), cached as "
-          f"{cached}")
-    train = concatenate_records([generate_identification_data(IdentificationConfig(**c))
-                                 for c in CONTROL_DATA])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = NARXModel(**params, random_state=0).fit(train)
-    model.save(cached)
-    return model
+    records of CONTROL_DATA once and cached (benchmarks/_control_model.py)."""
+    return cached_control_model(path, RECIPES[recipe], name=recipe)
 
 
 class _FreshWindows(_horizon.TankWindows):

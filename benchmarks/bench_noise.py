@@ -3,12 +3,13 @@
 Runs the noisy nominal scenarios (``noise_scenarios`` of ``disturbance`` and ``steps``,
 sigma 0.01, 0.02, 0.05, seeds 0-2 by default) for the linear MPC and NNMPC variants on the
 default control model (``cstrctl.narx.fit_control_model`` with one BLAS thread, as the
-tests and ``cstrctl run`` fit it; cached as ``.npz``), and prints one row per scenario x
-sigma x seed x controller: IAE, TV(u), failed steps and their ratios to the linear MPC's,
-then per scenario x sigma the mean over the seeds and whether the targets hold (TV(u) <=
-1.2x and IAE <= 1x the linear MPC's, no failed step). ``--nominal`` adds the noise-free
-``steps``, ``matlab-demo``, ``near-peak`` and ``falling-branch`` runs with the ideal NMPC
-(IAE ratio, peak overshoot; the ``disturbance`` preset is itself noisy, sigma 0.02).
+tests and ``cstrctl run`` fit it; cached as ``.npz``, benchmarks/_control_model.py), and
+prints one row per scenario x sigma x seed x controller: IAE, TV(u), failed steps and
+their ratios to the linear MPC's, then per scenario x sigma the mean over the seeds and
+whether the targets hold (TV(u) <= 1.2x and IAE <= 1x the linear MPC's, no failed step).
+``--nominal`` adds the noise-free ``steps``, ``matlab-demo``, ``near-peak`` and
+``falling-branch`` runs with the ideal NMPC (IAE ratio, peak overshoot; the
+``disturbance`` preset is itself noisy, sigma 0.02).
 
 Measured (tank control model, seeds 0-9, mean; ``--seeds 0 1 2 3 4 5 6 7 8 9``): the
 default ``'kalman'`` misses IAE on disturbance 0.01 (1.200x) and steps 0.01 / 0.02
@@ -35,40 +36,21 @@ Run from the repository root (a few minutes per variant on a loaded machine)::
 from __future__ import annotations
 
 import argparse
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from _control_model import cached_control_model
 
 from cstrctl import CSTR, __version__
 from cstrctl.controllers import NNMPC, IdealNMPC, LinearMPC, NNMPCConfig
-from cstrctl.narx import NARXModel, fit_control_model
 from cstrctl.scenarios import NOISE_LEVELS, noise_scenarios, scenario
 from cstrctl.simulation import run_closed_loop
 
-DEFAULT_MODEL = Path("/tmp/cstrctl-bench-noise-control-model.npz")
 BASES = ("disturbance", "steps")
 NOMINAL = ("steps", "matlab-demo", "near-peak", "falling-branch")
 #: The NNMPC's default move penalty (``MPCConfig.rho``).
 RHO = NNMPCConfig().rho
-
-
-def control_model(path):
-    """The default control model from `path`, fitted (one BLAS thread) if not there."""
-    path = Path(path)
-    if path.exists():
-        return NARXModel.load(path)
-    from threadpoolctl import threadpool_limits
-
-    start = time.perf_counter()
-    with warnings.catch_warnings(), threadpool_limits(1):
-        warnings.simplefilter("ignore")
-        model = fit_control_model(random_state=0)
-    model.save(path)
-    print(f"# fitted the control model in {time.perf_counter() - start:.0f} s, "
-          f"cached in {path}")
-    return model
 
 
 #: The variants' settings: their NNMPCConfig field.
@@ -167,13 +149,14 @@ def main(argv=None):
     parser.add_argument("--bases", nargs="+", default=list(BASES), choices=BASES)
     parser.add_argument("--noise", nargs="+", type=float, default=list(NOISE_LEVELS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--model", type=Path, default=DEFAULT_MODEL,
-                        help="cached control model (.npz), fitted and saved if absent")
+    parser.add_argument("--model", type=Path, default=None,
+                        help="a saved control model (.npz); default: the control model, "
+                             "fitted once and cached (benchmarks/_control_model.py)")
     parser.add_argument("--nominal", action="store_true",
                         help="also the noise-free steps / matlab-demo / near-peak runs")
     parser.add_argument("--skip-noisy", action="store_true")
     args = parser.parse_args(argv)
-    model = control_model(args.model)
+    model = cached_control_model(args.model)
     print(f"# cstrctl {__version__}, numpy {np.__version__}; model {args.model}")
     names = ["lmpc", *[n for n in args.controllers if n != "lmpc"]]
     if not args.skip_noisy:

@@ -5,10 +5,12 @@ Runs the mismatch scenarios of docs/design.md section 3 (``mismatch_scenario``: 
 whose parameters are off the nominal ones the controllers were built on) at several noise
 levels, for the paper-free controllers (SIMC PI, linear MPC, ideal NMPC: nominal model,
 true state) and the NNMPC on the control model (``cstrctl.narx.fit_control_model`` on the
-default records, fitted once and cached as ``.npz``) with its default estimate
-(``'kalman'``), with ``'input-kalman'`` (``nnmpc-input``), with ``'parallel'`` and with
-``'none'`` (the default before issue 14).
-Prints one row per scenario x noise x controller: IAE, TV(u), the worst offset at
+default records, fitted once and cached as ``.npz``, benchmarks/_control_model.py) with
+its default estimate (``'input-kalman'``; ``nnmpc-input`` names it explicitly), with the
+input disturbance decaying in 10 or 30 s (``nnmpc-input-10``, ``-30``), with
+``'parallel'`` and with ``'none'`` (the default before issue 14).
+Prints one row per scenario x noise x controller: IAE, IAE at reachable setpoints
+(``iae_reachable``), TV(u), the worst offset at
 reachable setpoints, the reachable segments that end with the input on a bound (pinned),
 the largest settling time at reachable setpoints (inf: one never settles), the
 unreachable setpoints, failed steps, the median ms per step and the steps whose setpoint
@@ -36,11 +38,11 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from _control_model import cached_control_model
 
 from cstrctl import CSTR, __version__
 from cstrctl.controllers import (
@@ -53,7 +55,6 @@ from cstrctl.controllers import (
     PIController,
 )
 from cstrctl.controllers._reachable import ReachabilityWarning
-from cstrctl.narx import NARXModel, fit_control_model
 from cstrctl.scenarios import (
     MISMATCH_HOLD,
     NOISE_LEVELS,
@@ -87,20 +88,6 @@ CONTROLLERS = ("pi", "pi-noguard", "lmpc", "lmpc-noguard", "lmpc-ungated", "nmpc
                "nnmpc-none")
 NOISY_BASES = ("disturbance", "steps")
 NOISY_SEEDS = (0, 1, 2)
-DEFAULT_MODEL = Path("/tmp/cstrctl-bench-control-model.npz")
-
-
-def control_model(path):
-    """The control model from `path`, fitted on the default records if it is not there."""
-    path = Path(path)
-    if path.exists():
-        return NARXModel.load(path)
-    start = time.perf_counter()
-    model = fit_control_model()
-    model.save(path)
-    print(f"# fitted the control model in {time.perf_counter() - start:.0f} s, "
-          f"cached in {path}")
-    return model
 
 
 def ungated(controller):
@@ -185,8 +172,9 @@ def main(argv=None):
                         help="hold of each setpoint (s)")
     parser.add_argument("--n-mismatches", type=int, default=len(MISMATCHES),
                         help="use the first N mismatches of the family")
-    parser.add_argument("--model", type=Path, default=DEFAULT_MODEL,
-                        help="cached control model (.npz), fitted and saved if absent")
+    parser.add_argument("--model", type=Path, default=None,
+                        help="a saved control model (.npz); default: the control model, "
+                             "fitted once and cached (benchmarks/_control_model.py)")
     parser.add_argument("--no-guard", action="store_true",
                         help="no peak guard in any controller (peak_margin=None, "
                              "peak_guard=False: the controllers before the peak guard)")
@@ -199,12 +187,13 @@ def main(argv=None):
     plant = CSTR()
     model = None
     if any(name.startswith("nnmpc") for name in args.controllers):
-        model = control_model(args.model)
+        model = cached_control_model(args.model)
     makers = factories(args.controllers, model, guard=not args.no_guard)
     print(f"# cstrctl {__version__}, Python {platform.python_version()}, numpy "
           f"{np.__version__}, {platform.machine()}; hold {args.hold:g} s, noise seed "
           f"{args.seed}; peak guard {'off' if args.no_guard else 'on'}")
-    header = (f"{'mismatch':<44} {'noise':>5} {'controller':<14} {'IAE':>8} {'TV(u)':>7} "
+    header = (f"{'mismatch':<44} {'noise':>5} {'controller':<14} {'IAE':>8} {'IAE_R':>7} "
+              f"{'TV(u)':>7} "
               f"{'offR':>6} {'pin':>3} {'settleR':>7} {'unr':>3} {'fail':>4} {'ms':>6} "
               f"{'h_max':>5} {'lim':>5}")
     print(header)
@@ -217,14 +206,17 @@ def main(argv=None):
                 res, n_limited = run(plant, make(), sc)
                 m = res.metrics()
                 print(f"{mismatch_label(mismatch):<44} {sigma:>5g} {name:<14} "
-                      f"{fmt(m.iae, 8, 2)} {fmt(m.tv_u, 7, 2)} "
+                      f"{fmt(m.iae, 8, 2)} {fmt(m.iae_reachable, 7, 2)} {fmt(m.tv_u, 7, 2)} "
                       f"{fmt(m.max_abs_offset_reachable, 6, 3)} "
                       f"{m.n_saturated_reachable:>3d} "
                       f"{fmt(m.max_settling_time_reachable, 7, 1)} {m.n_unreachable:>3d} "
                       f"{m.n_failed:>4d} {fmt(m.solve_ms_median, 6, 3)} "
                       f"{fmt(float(res.h.max()), 5, 0)} {n_limited:>5d}", flush=True)
-    print("# offR: worst |r - Cb| at the end of a segment at a reachable setpoint (not a "
-          "saturated transient); pin: reachable segments ending with w1 on a bound; "
+    print("# IAE_R: IAE at reachable setpoints (at an unreachable one the error is the "
+          "plant's: riding a transient above the peak, the level climbing, scores better "
+          "there than holding the peak); offR: worst |r - Cb| at the end of a segment at "
+          "a reachable setpoint (not a saturated transient); pin: reachable segments "
+          "ending with w1 on a bound; "
           "settleR: largest settling time at reachable setpoints (inf: one never "
           "settles); unr: unreachable setpoints (flagged, not scored); h_max: highest "
           "level (the peak's level is about 59 nominally; 420 at w1 = 4); lim: steps whose "

@@ -114,6 +114,12 @@ class ClosedLoopMetrics:
         NaN if none is scored.
     n_saturated_reachable : int, default=0
         Segments at reachable setpoints that end with the input on a bound.
+    iae_reachable : float, default=nan
+        IAE over the samples whose setpoint the true plant can hold (`iae` when every
+        setpoint is reachable, NaN if none is): at an unreachable setpoint the error is
+        the plant's, and a controller that rides a transient above the peak, the level
+        climbing onto the falling branch, would score better there than one that holds
+        the peak.
     n_bad_samples : int, default=0
         Steps skipped for a non-finite measurement or setpoint (also in `n_failed`).
     longest_bad_burst : int, default=0
@@ -140,6 +146,7 @@ class ClosedLoopMetrics:
     n_unreachable: int = 0
     max_abs_offset_reachable: float = float("nan")
     n_saturated_reachable: int = 0
+    iae_reachable: float = float("nan")
     n_bad_samples: int = 0
     longest_bad_burst: int = 0
 
@@ -177,7 +184,8 @@ class ClosedLoopMetrics:
                  f"max overshoot {self.max_overshoot:.2f} %  max settling "
                  f"{self.max_settling_time:.1f} s ({self.n_unsettled} unsettled)  "
                  f"max |offset| {self.max_abs_offset:.4f}",
-                 f"at reachable setpoints: max |offset| {self.max_abs_offset_reachable:.4f}"
+                 f"at reachable setpoints: IAE {self.iae_reachable:.3f}  max |offset| "
+                 f"{self.max_abs_offset_reachable:.4f}"
                  f"  max settling {self.max_settling_time_reachable:.1f} s "
                  f"({self.n_unsettled_reachable} unsettled)  "
                  f"{self.n_saturated_reachable} ending on a bound  "
@@ -282,6 +290,7 @@ def closed_loop_metrics(y, u, r, *, dt, u_prev, u_bounds=(0.0, 4.0), solve_time=
     sample) before. A segment that ends with the input pinned at a bound and the error
     not shrinking is scored (and counted in ``n_saturated_reachable``).
     ``max_abs_offset`` is the largest over every segment, as before.
+    ``iae_reachable = dt sum |e(k)|`` over the samples ``k`` with ``reachable[k]``.
 
     Examples
     --------
@@ -368,4 +377,5 @@ def closed_loop_metrics(y, u, r, *, dt, u_prev, u_bounds=(0.0, 4.0), solve_time=
         n_unreachable=sum(not s.reachable for s in segments),
         max_abs_offset_reachable=nanmax(abs(s.offset) for s in segments if s.scored),
         n_saturated_reachable=sum(s.reachable and s.saturated for s in segments),
+        iae_reachable=float(dt * np.abs(e[reach]).sum()) if reach.any() else float("nan"),
         n_bad_samples=int(np.count_nonzero(bad)), longest_bad_burst=_longest_run(bad))

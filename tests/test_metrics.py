@@ -42,8 +42,28 @@ def test_reachable_saturated_and_pinned_segments_by_hand():
     assert m.n_unsettled == 3 and m.n_unsettled_reachable == 2
     assert m.max_settling_time == pytest.approx(a.settling_time)
     assert m.max_settling_time_reachable == math.inf
+    # IAE at reachable setpoints: the errors of segments a, c and d by hand, times dt
+    errors = [1.0, 0.5, 0.01, 0.0, -2.0, -1.8, -1.6, -1.4, 0.5, 0.5, 0.5, 0.5]
+    assert m.iae_reachable == pytest.approx(0.5 * sum(abs(e) for e in errors))
+    assert m.iae == pytest.approx(m.iae_reachable + 0.5 * (2.0 + 1.5 + 1.0 + 0.5))
     text = m.summary()
     assert "1 unreachable" in text and "not-scored" in text and "saturated" in text
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_iae_reachable_is_the_iae_of_the_reachable_samples(seed):
+    rng = np.random.default_rng(seed)
+    n = 50
+    y, u, r = rng.normal(size=n), rng.uniform(0, 4, n), np.repeat(rng.normal(size=5), 10)
+    reach = np.repeat(rng.random(5) < 0.5, 10)
+    m = closed_loop_metrics(y, u, r, dt=0.2, u_prev=1.0, reachable=reach)
+    kept = closed_loop_metrics(y[reach], u[reach], r[reach], dt=0.2, u_prev=1.0) \
+        if reach.any() else None
+    if kept is None:
+        assert math.isnan(m.iae_reachable)
+    else:
+        assert m.iae_reachable == pytest.approx(kept.iae, rel=1e-12)
+    assert closed_loop_metrics(y, u, r, dt=0.2, u_prev=1.0).iae_reachable == m.iae
 
 
 def test_an_unreachable_unsettled_segment_is_flagged_not_scored():
@@ -56,6 +76,7 @@ def test_an_unreachable_unsettled_segment_is_flagged_not_scored():
     nothing = closed_loop_metrics(Y, U, R, dt=0.5, u_prev=2.0,
                                   reachable=np.zeros(16, dtype=bool))
     assert math.isnan(nothing.max_abs_offset_reachable)
+    assert math.isnan(nothing.iae_reachable)
     assert math.isnan(nothing.max_settling_time_reachable)
     assert nothing.n_unreachable == 4 and nothing.n_saturated_reachable == 0
 

@@ -387,13 +387,13 @@ def test_the_ideal_nmpc_is_not_trapped_either(mismatch):
     assert m.n_failed == 0
 
 
-#: The NNMPC's known misses on the family (the control model of ``control_model``): where
-#: the true peak is far lower (the combined member: 16.37 at w1 1.04) it ends the
-#: reachable setpoint 16.27 0.036 off; where it is raised (the last combined member: 27.0
-#: at 2.22) it ends the reachable 26.89 0.443 off, short of a setpoint 0.1 below the
-#: peak (not pinned on a bound in either).
+#: The NNMPC's known miss on the family (the control model of ``control_model``, the
+#: 'input-kalman' estimate): where the true peak is raised (the last combined member:
+#: 27.0 at w1 2.22) it ends the reachable 26.89 0.443 off, short of a setpoint 0.1 below
+#: the peak (not pinned on a bound). Where it is far lower (the combined member: 16.37 at
+#: w1 1.04) the 'kalman' estimate ended the reachable 16.27 0.036 off; 'input-kalman'
+#: settles there.
 _NNMPC_MISSES = {
-    _label(FAMILY[10]): "offset 0.036 at 16.27 (true peak 16.37 at w1 1.04)",
     _label(FAMILY[13]): "offset 0.443 at 26.89 (true peak 27.0 at w1 2.22)",
 }
 

@@ -35,16 +35,16 @@ PLANTS = {"readme": README_TABLE["plant"],
 TOLERANCE = 0.02
 
 
-#: The misses, measured with the tank control model (NNMPC IAE / ideal NMPC IAE, failed
-#: NNMPC steps, overshoot %), 2026-12-22: readme near-peak 0.545 / 0.448 (+22 %, 0, 1.5 vs
-#: 0.8), p2 near-peak 0.575 / 0.436 (+32 %, 0), p3 steps 92.1 / 60.0 (+54 %, 0, 44.5 vs
-#: 0.4), p3 near-peak 0.534 / 0.506 (+5.4 %, 0), p4 steps 47.88 / 46.81 (+2.3 %, 0), p4
-#: near-peak 0.479 / 0.446 (+7.6 %, 0). Met: readme steps +1.7 %, p2 steps +1.6 %. (The
-#: block-mean model before: readme steps +5.6 %, near-peak x2.4, p4 steps x1.9.) A fix
-#: shows up as XPASS.
-MISSES = {("readme", "near-peak"): "+22 %", ("p2", "near-peak"): "+32 %",
-          ("p3", "steps"): "+54 %, overshoot 44 %", ("p3", "near-peak"): "+5.4 %",
-          ("p4", "steps"): "+2.3 %", ("p4", "near-peak"): "+7.6 %"}
+#: The misses, measured with the tank control model and the 'input-kalman' estimate
+#: (NNMPC IAE / ideal NMPC IAE, failed NNMPC steps, overshoot % vs the ideal's),
+#: 2026-12-22: readme near-peak 0.488 / 0.448 (+8.9 %, 0, 0.9 vs 0.8), p2 near-peak
+#: 0.474 / 0.436 (+8.8 %, 0), p3 steps 69.9 / 60.0 (+16.5 %, 0, 34.0 vs 0.4). Met: readme
+#: steps +0.7 %, p2 steps +0.4 %, p3 near-peak +1.3 %, p4 steps +1.9 %, p4 near-peak
+#: +1.9 %. (The 'kalman' estimate before: readme near-peak +22 %, p2 near-peak +32 %, p3
+#: steps +54 %, p3 near-peak +5.4 %, p4 steps +2.3 %, p4 near-peak +7.6 %.) A fix shows
+#: up as XPASS.
+MISSES = {("readme", "near-peak"): "+8.9 %", ("p2", "near-peak"): "+8.8 %",
+          ("p3", "steps"): "+16.5 %, overshoot 34 %"}
 
 
 def _case(plant, name):

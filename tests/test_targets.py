@@ -15,12 +15,7 @@ from cstrctl.simulation import run_closed_loop, scenario
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param("steps", marks=pytest.mark.xfail(
-        strict=False, reason="IAE within 2 % of the ideal's holds (the default run: 47.37 "
-        "vs 47.29), but the NNMPC may end the segment at 18.5 more than 0.01 off (0.0117 "
-        "with the 'kalman' estimate), where the ideal settles")),
-    "matlab-demo"])
+@pytest.mark.parametrize("name", ["steps", "matlab-demo"])
 def test_nnmpc_is_close_to_the_ideal_nmpc(control_model, name):
     plant = CSTR()
     sc = scenario(name)

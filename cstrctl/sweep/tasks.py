@@ -60,7 +60,8 @@ METRIC_DTYPES = {
     "u_max": "float64", "solve_ms_median": "float64", "solve_ms_p95": "float64",
     "max_settling_time_reachable": "float64", "n_unsettled_reachable": "Int64",
     "n_unreachable": "Int64", "max_abs_offset_reachable": "float64",
-    "n_saturated_reachable": "Int64", "n_bad_samples": "Int64", "longest_bad_burst": "Int64",
+    "n_saturated_reachable": "Int64", "iae_reachable": "float64", "n_bad_samples": "Int64",
+    "longest_bad_burst": "Int64",
     "n_samples": "Int64", "h_max": "float64", "peak_cb": "float64", "ms_per_step": "float64",
     "wall_s": "float64", "n_warnings": "Int64", "status": "string", "error": "string",
 }
