@@ -201,6 +201,27 @@ def test_mismatch_and_unreachable_setpoints_are_named():
     assert "2 of 3 setpoints the simulated plant cannot hold" in line
 
 
+@pytest.mark.parametrize("factors", [(0.5, 2.0, 3.0), (0.9, 1.2, 1.5)])
+def test_with_unreachable_setpoints_the_iae_where_the_plant_can_hold_them_ranks(factors):
+    # the NNMPC lowest at the setpoints the plant can hold, the linear MPC lowest overall
+    # (riding a transient above the peak at the one it cannot)
+    s = summary()
+    runs = s["closed_loop"]["steps"]
+    nn, lm, ideal = factors
+    for name, m in runs.items():
+        m["n_unreachable"] = 1
+        m["iae_reachable"] = {"nnmpc": nn, "lmpc": lm, "nmpc": ideal}.get(name, 10.0)
+    runs["lmpc"]["iae"] = min(m["iae"] for m in runs.values()) / 2
+    line = _section(s, "Who")[0]
+    assert line.startswith(f"steps: NNMPC has the lowest IAE at the setpoints it can hold, "
+                           f"{nn:.4g}, {100 * (lm / nn - 1):.0f} % ahead of the linear MPC")
+    assert not any(line.startswith("steps:") for line in _section(s, "Where"))
+    # with every setpoint reachable, the IAE over the run ranks as before
+    for m in runs.values():
+        m["n_unreachable"] = 0
+    assert _section(s, "Who")[0].startswith("steps: linear MPC has the lowest IAE, ")
+
+
 def test_where_the_nnmpc_loses_and_the_reasons_in_its_numbers():
     lines = _section(summary(), "Where")
     assert [line.split(":")[0] for line in lines] == ["near-peak", "disturbance"]  # not steps
@@ -345,8 +366,13 @@ def test_the_quick_run_opens_with_its_findings(quick_run):
     wins = sections["Who wins each scenario (IAE, lower is better)"]
     assert [line.split(":")[0].split(" (")[0] for line in wins] == list(s["closed_loop"])
     for line, runs in zip(wins, s["closed_loop"].values(), strict=True):
-        best = min((c for c in runs if c != "open-loop"), key=lambda c: runs[c]["iae"])
-        assert f"{CONTROLLER_NAMES[best]} has the lowest IAE, {runs[best]['iae']:.4g}" in line
+        # ranked on the setpoints the simulated plant can hold where it cannot hold some
+        held = any(m["n_unreachable"] for m in runs.values())
+        key, label = (("iae_reachable", "IAE at the setpoints it can hold") if held
+                      else ("iae", "IAE"))
+        best = min((c for c in runs if c != "open-loop"), key=lambda c: runs[c][key])
+        assert f"{CONTROLLER_NAMES[best]} has the lowest {label}, {runs[best][key]:.4g}" \
+            in line
 
 
 def test_a_longer_history_is_cited_only_where_it_does_better_in_free_run():

@@ -247,7 +247,8 @@ def test_every_closed_loop_axis_has_a_unit():
 
 # ------------------------------------------------------- settling, offsets, the sweep
 def _metrics(**changes):
-    base = dict(iae=1.0, ise=0.1, tv_u=2.0, max_overshoot=1.0, segments=[None] * 5,
+    base = dict(iae=1.0, iae_reachable=0.75, ise=0.1, tv_u=2.0, max_overshoot=1.0,
+                segments=[None] * 5,
                 n_unreachable=1, max_settling_time_reachable=12.4, n_unsettled_reachable=0,
                 max_abs_offset_reachable=0.003, u_min=0.0, u_max=4.0, n_failed=0,
                 solve_ms_median=0.2, solve_ms_p95=0.4)
@@ -272,6 +273,7 @@ def test_an_unsettled_loop_never_shows_a_small_settling_time(changes, settling, 
     assert cells["max settling\ntime (s)*"] == settling
     assert cells["unsettled\nsegments*"] == unsettled
     assert cells["max |offset|\n(mol/l)*"] == "0.003000"
+    assert cells["IAE"] == "1.000" and cells["IAE at\nreachable*"] == "0.7500"
     assert cells["unreach-\nable"] == f"{changes.get('n_unreachable', 1)} of 5"
     assert cells["failed\nsteps"] == "0"
 

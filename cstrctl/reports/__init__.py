@@ -254,7 +254,8 @@ def _settling_cells(m):
     return m.max_settling_time_reachable, f"{m.n_unsettled_reachable} of {n_reachable}"
 
 
-METRICS_HEADER = ["scenario", "controller", "IAE", "ISE", "TV(u)\n(l/s)",
+METRICS_HEADER = ["scenario", "controller", "IAE", "IAE at\nreachable*", "ISE",
+                  "TV(u)\n(l/s)",
                   "max over-\nshoot (%)", "max settling\ntime (s)*", "unsettled\nsegments*",
                   "max |offset|\n(mol/l)*", "unreach-\nable", "u range\n(l/s)",
                   "failed\nsteps", "solve (ms)\nmedian", "solve (ms)\n95th pct"]
@@ -266,7 +267,8 @@ def _metrics_rows(runs_by_scenario):
         for name, res in runs.items():
             m = res.metrics()
             settling, unsettled = _settling_cells(m)
-            rows.append([scenario, name, m.iae, m.ise, m.tv_u, m.max_overshoot, settling,
+            rows.append([scenario, name, m.iae, m.iae_reachable, m.ise, m.tv_u,
+                         m.max_overshoot, settling,
                          unsettled, m.max_abs_offset_reachable,
                          f"{m.n_unreachable} of {len(m.segments)}",
                          f"{m.u_min:.2f}-{m.u_max:.2f}", m.n_failed, m.solve_ms_median,
@@ -288,7 +290,9 @@ def _metrics_pages(report, result, model_line):
     notes = ("IAE and ISE over the whole run (Ts sum of |r - Cb| and (r - Cb)^2, mol/l s and "
              "mol^2/l^2 s), TV(u) = sum |u(k) - u(k-1)| from u(-1); overshoot is the worst "
              "over the setpoint segments. * At the setpoints the simulated plant can hold "
-             "(reachable): the worst settling time ('never' when a segment does not settle "
+             "(reachable): the IAE over their samples (riding a transient above the peak at one "
+             "it cannot hold scores lower IAE there than holding the peak), the worst settling "
+             "time ('never' when a segment does not settle "
              "by its end), the segments that do not settle of those reachable, and the worst "
              "|r - Cb| at a segment's end; 'unreachable' counts the setpoints the plant "
              "cannot hold (flagged, not scored). Solve times per controller step."

@@ -205,6 +205,16 @@ def _scored(runs):
     return {c: m for c, m in runs.items() if c != "open-loop" and m.get("iae") is not None}
 
 
+def _score(runs):
+    """The IAE that ranks a scenario's controllers, and how the findings name it: at the
+    setpoints the simulated plant can hold when it cannot hold some (there the error is the
+    plant's, and riding a transient above the peak scores better than holding it)."""
+    if any(m.get("n_unreachable") for m in runs.values()) and all(
+            m.get("iae_reachable") is not None for m in _scored(runs).values()):
+        return "iae_reachable", "IAE at the setpoints it can hold"
+    return "iae", "IAE"
+
+
 def _scenario_tag(info):
     mismatch = info.get("plant_mismatch") or {}
     noise = info.get("noise_std") or 0.0
@@ -224,17 +234,18 @@ def _win_findings(summary):
         scored = _scored(runs)
         if not scored:
             continue
-        ranked = sorted(scored.items(), key=lambda kv: kv[1]["iae"])
+        key, label = _score(runs)
+        ranked = sorted(scored.items(), key=lambda kv: kv[1][key])
         (win, wm), rest = ranked[0], ranked[1:]
         text = f"{scenario}{_scenario_tag(scenarios.get(scenario, {}))}: {_name(win)} has " \
-               f"the lowest IAE, {_g(wm['iae'])}"
+               f"the lowest {label}, {_g(wm[key])}"
         if rest:
             second, sm = rest[0]
-            text += (f", {_pct(sm['iae'], wm['iae']).lstrip('+')} ahead of the {_name(second)} "
-                     f"({_g(sm['iae'])})")
+            text += (f", {_pct(sm[key], wm[key]).lstrip('+')} ahead of the {_name(second)} "
+                     f"({_g(sm[key])})")
         if "nnmpc" in scored and win != "nnmpc":
-            nn = scored["nnmpc"]["iae"]
-            refs = [f"{_pct(nn, scored[c]['iae'])} vs the {_name(c)}"
+            nn = scored["nnmpc"][key]
+            refs = [f"{_pct(nn, scored[c][key])} vs the {_name(c)}"
                     for c in ("nmpc", "lmpc") if c in scored]
             text += f"; NNMPC {_g(nn)}" + (f" ({', '.join(refs)})" if refs else "")
         unreachable = max(m.get("n_unreachable", 0) for m in runs.values())
@@ -251,7 +262,8 @@ def _loss_reasons(scenario, runs, info, plant):
     """Why the NNMPC is behind on one scenario, from the numbers that say so."""
     nn = runs["nnmpc"]
     others = {c: m for c, m in _scored(runs).items() if c != "nnmpc"}
-    best = min(others, key=lambda c: others[c]["iae"])
+    key = _score(runs)[0]
+    best = min(others, key=lambda c: others[c][key])
     reasons = []
     if nn.get("failed_steps"):
         reasons.append(f"{nn['failed_steps']} failed controller steps")
@@ -301,13 +313,14 @@ def _loss_findings(summary):
         scored = _scored(runs)
         if "nnmpc" not in scored or len(scored) < 2:
             continue
-        nn = scored["nnmpc"]["iae"]
+        key, label = _score(runs)
+        nn = scored["nnmpc"][key]
         best, bm, reasons = _loss_reasons(scenario, runs,
                                           summary.get("scenarios", {}).get(scenario, {}), plant)
-        if nn <= bm["iae"] * (1 + LOSS_MARGIN):
+        if nn <= bm[key] * (1 + LOSS_MARGIN):
             continue
-        text = (f"{scenario}: IAE {_g(nn)}, {_pct(nn, bm['iae']).lstrip('+')} behind the "
-                f"{_name(best)} ({_g(bm['iae'])})")
+        text = (f"{scenario}: {label} {_g(nn)}, {_pct(nn, bm[key]).lstrip('+')} behind the "
+                f"{_name(best)} ({_g(bm[key])})")
         text += (": " + "; ".join(reasons) + "." if reasons else
                  ": no overshoot, noise, offset or failure stands out; the difference is in "
                  "the transients (see the scenario's pages).")
