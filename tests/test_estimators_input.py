@@ -1,5 +1,7 @@
 """The ``'input-kalman'`` estimate (:class:`InputDisturbanceFilter`) against truth."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from cstrctl.controllers.estimators import (
     MIN_INPUT_SENSITIVITY,
     InputDisturbanceFilter,
     ModelKalmanFilter,
+    ParallelModelBias,
     bias_estimator,
     random_walk_gains,
     trend_gains,
@@ -233,3 +236,86 @@ def test_the_nnmpc_is_offset_free_on_an_input_disturbance(delta, time):
 def test_the_drift_variance_is_checked(name, value):
     with pytest.raises(ValueError, match=name):
         NNMPCConfig(**{name: value})
+
+
+# ------------------------------------------------------------- the start at rest
+# A plant at rest on u0 with output y0 stays at rest in the model's predictions: the model
+# starts at its own steady state on u0 ('parallel', 'kalman': the bias holds the
+# steady-state error) or on u0 + d_u ('input-kalman': the input disturbance holds it).
+
+def _estimators(model):
+    return [ParallelModelBias(model, 1),
+            ModelKalmanFilter(model, 1, *random_walk_gains(1e-4, 1e-3, 4e-4)),
+            InputDisturbanceFilter(model, 1, 1, *trend_gains(1e-4, 1e-6, 1e-3, 4e-4))]
+
+
+def _hold(est, y0, u0, n=60):
+    """Run the estimator `n` samples on a plant at rest; return its states."""
+    states = []
+    for _ in range(n):
+        est.correct(y0)
+        states.append((est.y_model[-1], est.bias, getattr(est, "input_offset", 0.0)))
+        est.predict(np.array([y0]), np.array([u0]), u0)
+    return np.array(states)
+
+
+@pytest.mark.parametrize(("a", "b", "c", "u0", "y0"),
+                         [(0.9, 0.5, 1.0, 1.0, 15.2), (0.5, 2.0, 0.0, 0.3, 1.05),
+                          (0.95, -0.1, 1.0, 2.0, 15.7)])
+def test_output_offset_estimators_start_at_the_models_steady_state(a, b, c, u0, y0):
+    model = Linear(a, b, c)
+    y_ss = (b * u0 + c) / (1 - a)
+    for est in _estimators(model)[:2]:
+        est.reset(y0, u0)
+        assert est.y_model[-1] == pytest.approx(y_ss, abs=1e-8)
+        assert est.bias == pytest.approx(y0 - y_ss, abs=1e-8)
+        np.testing.assert_allclose(_hold(est, y0, u0), _hold(est, y0, u0)[:1].repeat(60, 0),
+                                   atol=1e-8)
+
+
+@pytest.mark.parametrize(("a", "b", "c", "u0", "d_u"),
+                         [(0.9, 0.5, 1.0, 1.0, 0.2), (0.5, 2.0, 0.0, 0.3, -0.45),
+                          (0.95, -0.1, 1.0, 2.0, 0.05)])
+def test_input_kalman_starts_with_the_input_offset_of_the_rest(a, b, c, u0, d_u):
+    model = Linear(a, b, c)
+    y0 = (b * (u0 + d_u) + c) / (1 - a)  # the model's steady state on u0 + d_u
+    est = _estimators(model)[2]
+    est.reset(y0, u0)
+    assert est.input_offset == pytest.approx(d_u, abs=1e-8)
+    assert est.bias == pytest.approx(0.0, abs=1e-8)
+    assert est.y_model[-1] == pytest.approx(y0, abs=1e-8)
+    states = _hold(est, y0, u0)
+    np.testing.assert_allclose(states, states[:1].repeat(60, 0), atol=1e-8)
+
+
+@pytest.mark.parametrize("beyond", [0.3, -0.2])
+def test_a_measurement_the_model_cannot_rest_at_starts_the_model_there(beyond):
+    # y0 is the model's steady state only beyond MAX_INPUT_OFFSET of u0: the plant is
+    # taken not to be at rest (as MATLAB's demo starts), and every estimator starts its
+    # model at the measurement with no offsets, as without u0
+    model = Linear(0.9, 0.5, 1.0)
+    u0 = 1.0
+    d_u = math.copysign(MAX_INPUT_OFFSET + abs(beyond), beyond)
+    y0 = (0.5 * (u0 + d_u) + 1.0) / 0.1
+    for est in _estimators(model):
+        est.reset(y0, u0)
+        assert est.y_model[-1] == y0 and est.bias == 0.0
+        assert getattr(est, "input_offset", 0.0) == 0.0
+
+
+@pytest.mark.parametrize(("u0", "target"), [(0.1, 0.3), (-0.1, -0.3), (0.9, 0.6)])
+def test_input_kalman_takes_the_crossing_nearest_the_input(u0, target):
+    # y = a y + b u^2: the steady state b u^2 / (1 - a) is the same at +-u, so the map
+    # has two crossings of y0; the nearer one is the branch the plant rests on
+    model = Square(0.5, 1.0)
+    y0 = target ** 2 / 0.5
+    est = _estimators(model)[2]
+    est.reset(y0, u0)
+    assert est.input_offset == pytest.approx(target - u0, abs=1e-8)
+
+
+def test_without_the_first_input_the_model_starts_at_the_measurement():
+    for est in _estimators(Linear()):
+        est.reset(3.0)
+        assert est.y_model[-1] == 3.0 and est.bias == 0.0
+        assert getattr(est, "input_offset", 0.0) == 0.0

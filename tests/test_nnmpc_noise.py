@@ -168,9 +168,9 @@ def test_nominal_iae_within_2_percent_of_the_ideal(control_model, name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue 14 item 5 missed on near-peak: 0.384 vs "
-                                       "the ideal's 0.360 (+6.7 %; overshoot 0.59 %, the "
-                                       "ideal's 0.96 %, the linear MPC's 6.5 %)")
+@pytest.mark.xfail(strict=False, reason="issue 14 item 5 missed on near-peak: 0.368 vs "
+                                       "the ideal's 0.360 (+2.3 %; +6.7 % before the "
+                                       "model started at rest)")
 def test_near_peak_within_2_percent_of_the_ideal(control_model):
     sc = [scenario("near-peak")]
     iae, _, _ = _mean_metrics(lambda: NNMPC(control_model), sc)

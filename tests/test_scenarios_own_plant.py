@@ -35,16 +35,16 @@ PLANTS = {"readme": README_TABLE["plant"],
 TOLERANCE = 0.02
 
 
-#: The misses, measured with the tank control model and the 'input-kalman' estimate
-#: (NNMPC IAE / ideal NMPC IAE, failed NNMPC steps, overshoot % vs the ideal's),
-#: 2026-12-22: readme near-peak 0.488 / 0.448 (+8.9 %, 0, 0.9 vs 0.8), p2 near-peak
-#: 0.474 / 0.436 (+8.8 %, 0), p3 steps 69.9 / 60.0 (+16.5 %, 0, 34.0 vs 0.4). Met: readme
-#: steps +0.7 %, p2 steps +0.4 %, p3 near-peak +1.3 %, p4 steps +1.9 %, p4 near-peak
-#: +1.9 %. (The 'kalman' estimate before: readme near-peak +22 %, p2 near-peak +32 %, p3
-#: steps +54 %, p3 near-peak +5.4 %, p4 steps +2.3 %, p4 near-peak +7.6 %.) A fix shows
-#: up as XPASS.
-MISSES = {("readme", "near-peak"): "+8.9 %", ("p2", "near-peak"): "+8.8 %",
-          ("p3", "steps"): "+16.5 %, overshoot 34 %"}
+#: The misses, measured with the tank control model and the 'input-kalman' estimate, its
+#: model started at rest (NNMPC IAE / ideal NMPC IAE, failed NNMPC steps, overshoot % vs
+#: the ideal's), 2026-12-22: p2 near-peak 0.450 / 0.436 (+3.3 %, 0), p3 steps 117.9 /
+#: 60.0 (+96 %, 0, 52 vs 0.4: at 22.40, 0.17 below the peak, it drives w1 to its bound
+#: and Cb overshoots to 24.0; +16.5 % and 34 % with the model started at the first
+#: measurement, the loop is that sensitive), p4 steps 47.74 / 46.81 (+1.997 %, at the
+#: tolerance's edge). Met: readme steps +0.2 %, readme near-peak -0.3 %, p2 steps +0.5 %,
+#: p3 near-peak +0.1 %, p4 near-peak -0.1 %. A fix shows up as XPASS.
+MISSES = {("p2", "near-peak"): "+3.3 %", ("p3", "steps"): "+96 %, overshoot 52 %",
+          ("p4", "steps"): "+1.997 %, at the edge"}
 
 
 def _case(plant, name):

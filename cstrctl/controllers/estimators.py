@@ -23,6 +23,7 @@ import numpy as np
 
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl.controllers._history import push
+from cstrctl.controllers._reachable import model_steady_state_map
 
 __all__ = ["MAX_INPUT_OFFSET", "MIN_INPUT_SENSITIVITY", "DisturbanceKalmanFilter",
            "InputDisturbanceFilter", "ModelKalmanFilter", "NoBias", "OneStepBias",
@@ -166,6 +167,55 @@ def _held_input_prediction(estimator, context, y_past, u_past, u, n):
                                            np.full(n, u))
 
 
+#: Step (l/s) of the search for the input at which a model's steady state is the first
+#: measurement (:func:`_rest_input_offset`).
+_REST_SEARCH_STEP = 0.05
+
+
+def _rest_output(model, u0, y0):
+    """The model's steady state on the constant input `u0` nearest `y0`, or None."""
+    y_rest = model_steady_state_map(model, np.array([float(u0)]), y0)[0]
+    return float(y_rest) if np.isfinite(y_rest) else None
+
+
+def _rest_input_offset(model, u0, y0):
+    """The input offset ``d_u`` nearest 0, at most :data:`MAX_INPUT_OFFSET` in size, at
+    which the model's steady state on ``u0 + d_u`` is `y0`; None if there is none (`y0`
+    is no steady state of the model near `u0`: the plant is taken not to be at rest).
+
+    The model's steady-state map is searched outwards from `u0` on both sides in steps
+    of :data:`_REST_SEARCH_STEP` (near the peak the map is not monotonic: the crossing
+    nearest `u0` is on the branch the plant rests on), then the crossing is refined by
+    ``scipy.optimize.brentq``.
+    """
+    from scipy.optimize import brentq  # scipy.optimize only here (slow to import)
+
+    def gap(d):
+        y_rest = _rest_output(model, u0 + d, y0)
+        return math.nan if y_rest is None else y_rest - y0
+
+    g0 = gap(0.0)
+    if not math.isfinite(g0):
+        return None
+    if g0 == 0.0:
+        return 0.0
+    n_steps = round(MAX_INPUT_OFFSET / _REST_SEARCH_STEP)
+    last = {1: (0.0, g0), -1: (0.0, g0)}
+    for i in range(1, n_steps + 1):
+        for side in (1, -1):
+            d = side * i * _REST_SEARCH_STEP
+            g = gap(d)
+            d_last, g_last = last[side]
+            if not math.isfinite(g):
+                continue
+            if g == 0.0:
+                return d
+            if g * g_last < 0.0:
+                return float(brentq(gap, min(d, d_last), max(d, d_last), xtol=1e-10))
+            last[side] = (d, g)
+    return None
+
+
 class NoBias:
     """No output-bias correction (``'none'``): predictions start from the measured outputs.
 
@@ -182,13 +232,16 @@ class NoBias:
     input_offset = 0.0
     offsets_the_model = False
 
-    def reset(self, y0):
+    def reset(self, y0, u0=None):
         """Start a run (nothing to reset).
 
         Parameters
         ----------
         y0 : float
             The first measured output.
+        u0 : float, optional
+            The input before the run, the plant at rest on it (read by the estimators
+            that run the model beside the plant).
         """
 
     def correct(self, y_measured):
@@ -272,13 +325,15 @@ class OneStepBias(NoBias):
         self.bias = 0.0
         self.y_next = None
 
-    def reset(self, y0):
+    def reset(self, y0, u0=None):
         """Start a run: no prediction of the first measurement, no bias.
 
         Parameters
         ----------
         y0 : float
             The first measured output.
+        u0 : float, optional
+            Unused (predictions start from the measured outputs).
         """
         self.bias = 0.0
         self.y_next = None
@@ -344,16 +399,28 @@ class ParallelModelBias(OneStepBias):
         self.n_output_lags = n_output_lags
         self.y_model = None
 
-    def reset(self, y0):
-        """Start the parallel model at rest at the first measured output `y0`.
+    def reset(self, y0, u0=None):
+        """Start the parallel model at rest, the bias its offset from `y0`.
 
         Parameters
         ----------
         y0 : float
             The first measured output.
+        u0 : float, optional
+            The input before the run. Where `y0` is a steady state of the model on an
+            input within :data:`MAX_INPUT_OFFSET` of `u0` (the plant taken to be at rest
+            on `u0`), the model starts at rest at its own steady state on `u0` nearest
+            `y0`, ``y_rest``, and ``d = y0 - y_rest``, so a plant at rest stays so in the
+            predictions whatever the model's steady-state error. Otherwise (or without
+            `u0`) the model starts at `y0` with ``d = 0``.
         """
-        self.y_model = np.full(self.n_output_lags, y0)
+        y_rest = None
+        if u0 is not None and _rest_input_offset(self.model, u0, y0) is not None:
+            y_rest = _rest_output(self.model, u0, y0)
+        start = float(y0) if y_rest is None else y_rest
+        self.y_model = np.full(self.n_output_lags, start)
         super().reset(y0)
+        self.bias = float(y0) - start
 
     def correct(self, y_measured):
         """Set the bias from the measurement and the parallel model's output.
@@ -582,18 +649,26 @@ class InputDisturbanceFilter(ModelKalmanFilter):
         self.sensitivity = None
         self._offsets = None   # d_u at each past input, most recent last
 
-    def reset(self, y0):
-        """Start the model at rest at `y0`, with no disturbance.
+    def reset(self, y0, u0=None):
+        """Start the model at rest, its steady-state offset an input disturbance.
 
         Parameters
         ----------
         y0 : float
             The first measured output.
+        u0 : float, optional
+            The input before the run. Where `y0` is a steady state of the model on an
+            input within :data:`MAX_INPUT_OFFSET` of `u0` (the plant taken to be at rest
+            on `u0`), ``d_u`` starts at the offset to the nearest such input, and the
+            model at rest there (:meth:`ParallelModelBias.reset` on ``u0 + d_u``).
+            Otherwise (or without `u0`) ``d_u = 0`` and the model starts at `y0`.
         """
-        super().reset(y0)
-        self.input_offset = 0.0
+        offset = None if u0 is None else _rest_input_offset(self.model, u0, y0)
+        super().reset(y0, None if offset is None else u0 + offset)
+        offset = 0.0 if offset is None else offset
+        self.input_offset = offset
         self.sensitivity = None
-        self._offsets = np.zeros(self.n_input_history)
+        self._offsets = np.full(self.n_input_history, offset)
 
     def correct(self, y_measured):
         """Correct the newest model output, ``d`` and ``d_u`` with the innovation.

@@ -300,7 +300,7 @@ class NNMPC(PredictiveController):
         self._u_past = np.full(self._nu_hist, u0)
         self._plan = None
         self._preview = None
-        self._estimator.reset(y0)
+        self._estimator.reset(y0, u0)
         self._reset_guard()
         self._latched = (None, False, False)    # setpoint, engaged, limited
         self._u_lagged = float(u0)

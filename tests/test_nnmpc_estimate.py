@@ -1,10 +1,12 @@
-"""The estimators' one-step predictions from the controller's solve context.
+"""The NNMPC's estimate: from the solve's context, and from a plant at rest.
 
 Two code paths that must agree: an estimate that predicts from the
 :class:`~cstrctl.narx.HorizonContext` the NNMPC's solve prepared (its past not prepared
 again) and one that predicts from scratch, for every estimator that predicts, models with
 and without input delay and tank filters, several seeds and horizons; and the NNMPC's
-closed loop with the context reused equals the loop without it.
+closed loop with the context reused equals the loop without it. A plant at rest on its
+setpoint stays at rest under the NNMPC, whatever its model's steady-state error (the
+estimators start the model at rest, tests/test_estimators_input.py).
 """
 
 import math
@@ -96,3 +98,20 @@ def test_the_closed_loop_is_the_same_with_the_context_reused(mode, seed):
     again = run_closed_loop(CSTR(), _PreparedAgain(model, config), sc)
     np.testing.assert_allclose(reused.u, again.u, rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(reused.y, again.y, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["parallel", "kalman", "input-kalman"])
+@pytest.mark.parametrize("u0", [0.4, 0.8, 1.1])  # below the peak guard's band
+def test_the_nnmpc_holds_a_plant_at_rest(control_model, mode, u0):
+    # the default control model's steady state is off the plant's by up to a few
+    # hundredths: started at the measurement, its model drifted there and the NNMPC
+    # moved the plant (0.0015 mol/l at u0 = 0.81)
+    plant = CSTR()
+    rest = plant.steady_states(u0)[0]   # the upper branch (the only one below 3.6)
+    sc = scenario("steps", n_samples=300, reference=[rest.Cb] * 300, x0=[rest.h, rest.Cb],
+                  u_prev=u0)
+    res = run_closed_loop(plant, NNMPC(control_model, NNMPCConfig(bias_correction=mode)), sc)
+    assert np.max(np.abs(res.u - u0)) < 1e-6
+    assert np.max(np.abs(res.y - rest.Cb)) < 1e-7
+    assert res.n_failed == 0
