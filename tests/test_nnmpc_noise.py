@@ -138,9 +138,10 @@ def test_noisy_moves_within_1_2x_the_linear_mpc(control_model, base, sigma):
     assert tv <= 1.2 * tv_l, (tv, tv_l)
 
 
-_MISS = pytest.mark.xfail(strict=False, reason="issue 14 item 2 missed on steps (mean of "
-                         "seeds 0-2, tank control model, 'input-kalman'): +0.04 % at 0.01 and "
-                         "+0.002 % at 0.02 (47.560 vs 47.543, 47.779 vs 47.778)")
+_MISS = pytest.mark.xfail(strict=False, reason="issue 14 item 2 missed on noisy steps "
+                         "(tank control model, 'input-kalman'): at 0.01 +0.04 % over seeds "
+                         "0-2 (47.562 vs 47.543) and +0.09 % over 0-9; at 0.02 -0.02 % over "
+                         "0-2 but +0.03 % over 0-9 (benchmarks/bench_noise.py)")
 
 
 @pytest.mark.slow

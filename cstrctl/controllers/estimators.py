@@ -417,9 +417,13 @@ class ParallelModelBias(OneStepBias):
         y_rest = None
         if u0 is not None and _rest_input_offset(self.model, u0, y0) is not None:
             y_rest = _rest_output(self.model, u0, y0)
+        self._start(y0, y_rest)
+
+    def _start(self, y0, y_rest):
+        """Start the model at rest at `y_rest` (at `y0` if None), ``d = y0 - y_rest``."""
         start = float(y0) if y_rest is None else y_rest
         self.y_model = np.full(self.n_output_lags, start)
-        super().reset(y0)
+        OneStepBias.reset(self, y0)
         self.bias = float(y0) - start
 
     def correct(self, y_measured):
@@ -664,7 +668,7 @@ class InputDisturbanceFilter(ModelKalmanFilter):
             Otherwise (or without `u0`) ``d_u = 0`` and the model starts at `y0`.
         """
         offset = None if u0 is None else _rest_input_offset(self.model, u0, y0)
-        super().reset(y0, None if offset is None else u0 + offset)
+        self._start(y0, None if offset is None else _rest_output(self.model, u0 + offset, y0))
         offset = 0.0 if offset is None else offset
         self.input_offset = offset
         self.sensitivity = None
