@@ -35,6 +35,7 @@ import time
 import warnings
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from cstrctl import CSTR
 from cstrctl._constants import BIAS_CORRECTIONS
@@ -73,7 +74,8 @@ def run_row(config, recipe, plant, ideal, overrides=None, estimates=(DEFAULT_EST
     test = make_record(config, "test_data")
     start = time.perf_counter()
     cpu = time.process_time()
-    with warnings.catch_warnings():
+    # one BLAS thread, as the run fits it (the weights follow the round-off of threaded sums)
+    with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")
         model = NARXModel(**{**recipe_params(config, recipe), **(overrides or {})}).fit(train)
     row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu}
