@@ -184,10 +184,10 @@ TANK_PARAMS = {"n_output_lags": 1, "n_input_lags": 1, "input_delay": 0,
 #: (``benchmarks/bench_control_model.py --recipes control``; data seeds 0-4, the seed-1
 #: test record, an AMD EPYC machine): default setting, free runs 0.015-0.028 NRMSE
 #: (seed 1: 0.104), 7-step errors below persistence's / 14, the NNMPC (its default
-#: estimate) +0.2 % to +2.7 % of the ideal NMPC's IAE on ``steps`` (+2.7 % at seed 4)
-#: and -17 % to +1.8 % on ``matlab-demo`` (below the ideal where the ideal chases the
+#: estimate) +0.1 % to +2.8 % of the ideal NMPC's IAE on ``steps`` (+2.8 % at seed 4)
+#: and -17 % to +1.5 % on ``matlab-demo`` (below the ideal where the ideal chases the
 #: first setpoint, 22.83, above the plant's peak); ``--quick`` (25 000 long-hold
-#: samples), free runs 0.04-0.14, ``steps`` +0.04 % to +0.46 %, ``matlab-demo`` -40 % to
+#: samples), free runs 0.04-0.14, ``steps`` +0.04 % to +0.42 %, ``matlab-demo`` -43 % to
 #: -18 %. The block-mean recipe it replaced
 #: (:data:`BLOCK_PARAMS`) free-ran at 0.07-4.1 and was +3 % to +214 % on ``steps``.
 CONTROL_PARAMS = TANK_PARAMS
