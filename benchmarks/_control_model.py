@@ -2,10 +2,12 @@
 
 The cache is keyed on what the model's weights depend on: the recipe (its
 :class:`~cstrctl.narx.NARXModel` parameters), the records of
-:data:`cstrctl.narx.CONTROL_DATA`, the seed and the source of the package's plant, data and
-NARX code; a change of any of them fits afresh instead of reading a stale model. The fit
-runs BLAS on one thread, as ``cstrctl run`` fits it (its weights depend on the round-off
-of threaded sums).
+:data:`cstrctl.narx.CONTROL_DATA`, the seed and the package's source (every module: the
+plant, the excitation, the data and the NARX code and what they import); a change of any
+of them fits afresh instead of reading a stale model. The fit runs BLAS on one thread, as
+``cstrctl run`` fits it (its weights depend on the round-off of threaded sums), and the
+model is saved whole or not at all (``NARXModel.save``), so benchmarks started side by
+side read a finished file; one that cannot be read is fitted again.
 """
 
 from __future__ import annotations
@@ -23,19 +25,13 @@ from cstrctl.narx import CONTROL_DATA, CONTROL_PARAMS, NARXModel
 
 __all__ = ["cached_control_model"]
 
-#: The package's parts whose source decides the fitted weights.
-_SOURCES = ("plant.py", "data", "narx")
-
-
 def _source_digest():
-    """SHA-1 of the source files of :data:`_SOURCES`, in path order."""
+    """SHA-1 of the package's source files, in path order."""
     root = Path(cstrctl.__file__).parent
     digest = hashlib.sha1()
-    for part in _SOURCES:
-        path = root / part
-        for file in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
-            digest.update(file.relative_to(root).as_posix().encode())
-            digest.update(file.read_bytes())
+    for file in sorted(root.rglob("*.py")):
+        digest.update(file.relative_to(root).as_posix().encode())
+        digest.update(file.read_bytes())
     return digest.hexdigest()
 
 
@@ -69,7 +65,10 @@ def cached_control_model(path=None, params=None, *, name="tank", random_state=0)
     cached = (Path(tempfile.gettempdir())
               / f"cstrctl-control-model-{name}-{hashlib.sha1(key.encode()).hexdigest()[:12]}.npz")
     if cached.exists():
-        return NARXModel.load(cached)
+        try:
+            return NARXModel.load(cached)
+        except (OSError, ValueError) as exc:  # not a model file: fit it again
+            print(f"# {cached} unreadable ({exc}): fitting again")
     start = time.perf_counter()
     with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")

@@ -157,7 +157,8 @@ def main(argv=None):
     parser.add_argument("--skip-noisy", action="store_true")
     args = parser.parse_args(argv)
     model = cached_control_model(args.model)
-    print(f"# cstrctl {__version__}, numpy {np.__version__}; model {args.model}")
+    print(f"# cstrctl {__version__}, numpy {np.__version__}; model "
+          f"{args.model or 'the control model (cached, benchmarks/_control_model.py)'}")
     names = ["lmpc", *[n for n in args.controllers if n != "lmpc"]]
     if not args.skip_noisy:
         noisy_table(names, model, args.bases, args.noise, args.seeds)

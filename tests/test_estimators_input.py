@@ -269,8 +269,8 @@ def test_output_offset_estimators_start_at_the_models_steady_state(a, b, c, u0, 
         est.reset(y0, u0)
         assert est.y_model[-1] == pytest.approx(y_ss, abs=1e-8)
         assert est.bias == pytest.approx(y0 - y_ss, abs=1e-8)
-        np.testing.assert_allclose(_hold(est, y0, u0), _hold(est, y0, u0)[:1].repeat(60, 0),
-                                   atol=1e-8)
+        states = _hold(est, y0, u0)
+        np.testing.assert_allclose(states, states[:1].repeat(60, 0), atol=1e-8)
 
 
 @pytest.mark.parametrize(("a", "b", "c", "u0", "d_u"),
@@ -319,3 +319,76 @@ def test_without_the_first_input_the_model_starts_at_the_measurement():
         est.reset(3.0)
         assert est.y_model[-1] == 3.0 and est.bias == 0.0
         assert getattr(est, "input_offset", 0.0) == 0.0
+
+
+class Patchy(Linear):
+    """``y(k+1) = a(u) y(k) + b u(k) + c``, unstable (``a = 1.1``) for ``lo < u < hi``: no
+    stable steady state there."""
+
+    def __init__(self, lo, hi, **kwargs):
+        super().__init__(**kwargs)
+        self.lo, self.hi = lo, hi
+
+    def predict_horizon(self, y_past, u_past, u_future):
+        n = len(u_future)
+        y, yhat, dy = y_past[-1], np.empty(n), np.zeros((n, n))
+        for i, u in enumerate(u_future):
+            a = 1.1 if self.lo < u < self.hi else self.a
+            y = a * y + self.b * u + self.c
+            yhat[i] = y
+            dy[i, :i + 1] = self.b * a ** np.arange(i, -1, -1)
+        return yhat, dy
+
+
+@pytest.mark.parametrize(("lo", "hi", "d_u", "found"),
+                         [(1.12, 1.18, 0.15, False), (1.12, 1.18, 0.21, True),
+                          (1.02, 1.06, 0.12, True), (0.8, 0.9, -0.31, True),
+                          (0.66, 0.74, -0.3, False)])
+def test_a_hole_in_the_map_brackets_no_crossing(lo, hi, d_u, found):
+    # where the model has no stable steady state (lo < u < hi) nothing is bracketed: a
+    # crossing inside the hole is none (the model starts at the measurement, no raise),
+    # one beyond it is found
+    model = Patchy(lo, hi, a=0.9, b=0.5, c=1.0)
+    u0 = 1.0
+    y0 = (0.5 * (u0 + d_u) + 1.0) / 0.1
+    est = _estimators(model)[2]
+    est.reset(y0, u0)
+    if found:
+        assert est.input_offset == pytest.approx(d_u, abs=1e-8)
+        assert est.bias == pytest.approx(0.0, abs=1e-8)
+    else:
+        assert est.input_offset == 0.0
+        assert est.y_model[-1] == y0 and est.bias == 0.0
+
+
+def test_no_stable_steady_state_on_the_first_input():
+    # unstable on u0 itself: 'input-kalman' still finds the rest at u0 + d_u, the output
+    # offset estimators (which rest the model on u0) start at the measurement
+    model = Patchy(0.95, 1.05, a=0.9, b=0.5, c=1.0)
+    u0, d_u = 1.0, 0.2
+    y0 = (0.5 * (u0 + d_u) + 1.0) / 0.1
+    parallel, kalman, input_kalman = _estimators(model)
+    for est in (parallel, kalman):
+        est.reset(y0, u0)
+        assert est.y_model[-1] == y0 and est.bias == 0.0
+    input_kalman.reset(y0, u0)
+    assert input_kalman.input_offset == pytest.approx(d_u, abs=1e-8)
+    unstable = Linear(1.1, 0.5, 1.0)   # nowhere stable: every estimator at the measurement
+    for est in _estimators(unstable):
+        est.reset(3.0, 1.0)
+        assert est.y_model[-1] == 3.0 and est.bias == 0.0
+        assert getattr(est, "input_offset", 0.0) == 0.0
+
+
+@pytest.mark.parametrize("retention", [0.98, 0.9])
+def test_a_decaying_input_disturbance_starts_with_the_offset_in_d(retention):
+    model = Linear(0.9, 0.5, 1.0)
+    u0, y0 = 1.0, 16.0   # the model rests at 15 on u0
+    est = InputDisturbanceFilter(model, 1, 1, *trend_gains(1e-4, 1e-6, 1e-3, 4e-4),
+                                 retention=retention)
+    est.reset(y0, u0)
+    assert est.input_offset == 0.0
+    assert est.y_model[-1] == pytest.approx(15.0, abs=1e-8)
+    assert est.bias == pytest.approx(1.0, abs=1e-8)
+    states = _hold(est, y0, u0)
+    np.testing.assert_allclose(states, states[:1].repeat(60, 0), atol=1e-8)

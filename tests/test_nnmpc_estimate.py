@@ -16,6 +16,7 @@ import pytest
 
 from cstrctl import CSTR
 from cstrctl.controllers import NNMPC, NNMPCConfig
+from cstrctl.controllers._reachable import model_steady_state_map
 from cstrctl.controllers.estimators import bias_estimator, random_walk_gains, trend_gains
 from cstrctl.narx import NARXModel
 from cstrctl.simulation import run_closed_loop, scenario
@@ -60,12 +61,21 @@ def test_an_estimate_from_the_solve_context_equals_one_from_scratch(mode, seed, 
     model = _model(seed, delay, tanks)
     rng = np.random.default_rng(10 + seed)
     with_context, from_scratch = _estimator(mode, model), _estimator(mode, model)
-    y_past = np.full(model.n_output_lags, 20.5)
+    # the plant at rest on u0 = 1 where the model rests on 1.2: 'input-kalman' starts
+    # with d_u = 0.2 in its input history, the others with the offset in d (the models
+    # without tanks have no stable steady state there: they start at the measurement)
+    y0 = float(model_steady_state_map(model, np.array([1.2]), 20.5)[0])
+    rests = np.isfinite(y0)
+    y0 = y0 if rests else 20.5
+    y_past = np.full(model.n_output_lags, y0)
     u_past = np.full(model.n_input_history_, 1.0)
     for est in (with_context, from_scratch):
-        est.reset(20.5)
+        est.reset(y0, 1.0)
+    assert rests == tanks
+    if mode == "input-kalman" and rests:
+        assert with_context.input_offset == pytest.approx(0.2, abs=1e-6)
     for _ in range(40):
-        y = 20.5 + rng.normal(0.0, 0.1)
+        y = y0 + rng.normal(0.0, 0.1)
         u = rng.uniform(0.0, 4.0)
         y_past = np.append(y_past[1:], y)
         for est in (with_context, from_scratch):
@@ -106,7 +116,7 @@ def test_the_closed_loop_is_the_same_with_the_context_reused(mode, seed):
 def test_the_nnmpc_holds_a_plant_at_rest(control_model, mode, u0):
     # the default control model's steady state is off the plant's by up to a few
     # hundredths: started at the measurement, its model drifted there and the NNMPC
-    # moved the plant (0.0015 mol/l at u0 = 0.81)
+    # moved the plant (0.0117 mol/l at u0 = 0.4)
     plant = CSTR()
     rest = plant.steady_states(u0)[0]   # the upper branch (the only one below 3.6)
     sc = scenario("steps", n_samples=300, reference=[rest.Cb] * 300, x0=[rest.h, rest.Cb],

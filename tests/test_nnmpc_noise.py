@@ -139,9 +139,12 @@ def test_noisy_moves_within_1_2x_the_linear_mpc(control_model, base, sigma):
 
 
 _MISS = pytest.mark.xfail(strict=False, reason="issue 14 item 2 missed on noisy steps "
-                         "(tank control model, 'input-kalman'): at 0.01 +0.04 % over seeds "
-                         "0-2 (47.562 vs 47.543) and +0.09 % over 0-9; at 0.02 -0.02 % over "
-                         "0-2 but +0.03 % over 0-9 (benchmarks/bench_noise.py)")
+                         "(mean of seeds 0-9, tank control model, 'input-kalman'): +0.09 % "
+                         "at 0.01 (47.614 vs 47.573), +0.03 % at 0.02 (47.862 vs 47.848)")
+
+#: The noise seeds of the IAE targets: ten, so that a mean IAE within a few hundredths of
+#: a percent of the linear MPC's is not decided by the draw of three.
+IAE_SEEDS = tuple(range(10))
 
 
 @pytest.mark.slow
@@ -150,7 +153,7 @@ _MISS = pytest.mark.xfail(strict=False, reason="issue 14 item 2 missed on noisy 
     pytest.param("steps", 0.01, marks=_MISS), pytest.param("steps", 0.02, marks=_MISS),
     ("steps", 0.05)])
 def test_noisy_iae_at_most_the_linear_mpc(control_model, base, sigma):
-    scs = noise_scenarios(base, levels=(sigma,), seeds=(0, 1, 2))
+    scs = noise_scenarios(base, levels=(sigma,), seeds=IAE_SEEDS)
     iae, _, _ = _mean_metrics(lambda: NNMPC(control_model), scs)
     iae_l, _, _ = _mean_metrics(LinearMPC, scs)
     assert iae <= iae_l, (iae, iae_l)

@@ -18,6 +18,7 @@ advanced with each applied input, as do-mpc keeps its estimators in ``do_mpc/est
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -168,25 +169,55 @@ def _held_input_prediction(estimator, context, y_past, u_past, u, n):
 
 
 #: Step (l/s) of the search for the input at which a model's steady state is the first
-#: measurement (:func:`_rest_input_offset`).
+#: measurement (:func:`_rest_start`).
 _REST_SEARCH_STEP = 0.05
 
+#: Largest ``|steady state - y0|`` (mol/l) at which a refined crossing is taken as one (a
+#: Newton solve that jumps to another branch changes the sign without a crossing).
+_REST_TOLERANCE = 1e-6
 
-def _rest_output(model, u0, y0):
-    """The model's steady state on the constant input `u0` nearest `y0`, or None."""
-    y_rest = model_steady_state_map(model, np.array([float(u0)]), y0)[0]
+
+class _Rest(NamedTuple):
+    """Where a plant at rest puts the model (:func:`_rest_start`)."""
+
+    offset: float | None     # input offset d_u at which the model rests at y0, None if none
+    y_offset: float | None   # the model's steady state on u0 + offset
+    y_input: float | None    # the model's steady state on u0 (None: no stable one)
+
+
+def _rest_output(model, u, y0):
+    """The stable steady state of the model on the constant input `u` that Newton reaches
+    from `y0` (:func:`~cstrctl.controllers._reachable.model_steady_state_map`), or None."""
+    y_rest = model_steady_state_map(model, np.array([float(u)]), y0)[0]
     return float(y_rest) if np.isfinite(y_rest) else None
 
 
-def _rest_input_offset(model, u0, y0):
-    """The input offset ``d_u`` nearest 0, at most :data:`MAX_INPUT_OFFSET` in size, at
-    which the model's steady state on ``u0 + d_u`` is `y0`; None if there is none (`y0`
-    is no steady state of the model near `u0`: the plant is taken not to be at rest).
+def _rest_start(model, u0, y0):
+    """Where a plant at rest on `u0` with the output `y0` puts the model.
 
-    The model's steady-state map is searched outwards from `u0` on both sides in steps
-    of :data:`_REST_SEARCH_STEP` (near the peak the map is not monotonic: the crossing
-    nearest `u0` is on the branch the plant rests on), then the crossing is refined by
-    ``scipy.optimize.brentq``.
+    The model's steady-state map is searched outwards from `u0` on both sides in steps of
+    :data:`_REST_SEARCH_STEP`, up to :data:`MAX_INPUT_OFFSET`, for the first pair of
+    neighbouring inputs whose steady states lie on either side of `y0` (near the peak the
+    map is not monotonic: the crossing found first, nearest `u0` to within a step, is on
+    the branch the plant rests on; a pair with an input where the model has no stable
+    steady state brackets nothing), refined by ``scipy.optimize.brentq`` and kept if the
+    model's steady state there is within :data:`_REST_TOLERANCE` of `y0`. The inputs
+    ``u0 + d_u`` may leave the input range (an input disturbance may).
+
+    Parameters
+    ----------
+    model : NARXModel or compatible
+        The prediction model.
+    u0 : float
+        The input before the run.
+    y0 : float
+        The first measured output.
+
+    Returns
+    -------
+    _Rest
+        ``offset`` (None if no crossing is found), the steady state there and the steady
+        state on `u0` (None where the model has no stable one).
     """
     from scipy.optimize import brentq  # scipy.optimize only here (slow to import)
 
@@ -194,26 +225,30 @@ def _rest_input_offset(model, u0, y0):
         y_rest = _rest_output(model, u0 + d, y0)
         return math.nan if y_rest is None else y_rest - y0
 
+    def refined(d_a, g_a, d_b, g_b):
+        if g_a == 0.0 or g_b == 0.0:
+            return d_a if g_a == 0.0 else d_b
+        if not g_a * g_b < 0.0:     # same sign, or a NaN: no bracket
+            return None
+        try:
+            d = float(brentq(gap, min(d_a, d_b), max(d_a, d_b), xtol=1e-10))
+        except ValueError:          # no stable steady state inside the bracket
+            return None
+        return d if abs(gap(d)) <= _REST_TOLERANCE else None
+
     g0 = gap(0.0)
-    if not math.isfinite(g0):
-        return None
-    if g0 == 0.0:
-        return 0.0
-    n_steps = round(MAX_INPUT_OFFSET / _REST_SEARCH_STEP)
+    y_input = None if math.isnan(g0) else y0 + g0
     last = {1: (0.0, g0), -1: (0.0, g0)}
-    for i in range(1, n_steps + 1):
+    for i in range(round(MAX_INPUT_OFFSET / _REST_SEARCH_STEP) + 1):
         for side in (1, -1):
             d = side * i * _REST_SEARCH_STEP
-            g = gap(d)
-            d_last, g_last = last[side]
-            if not math.isfinite(g):
-                continue
-            if g == 0.0:
-                return d
-            if g * g_last < 0.0:
-                return float(brentq(gap, min(d, d_last), max(d, d_last), xtol=1e-10))
+            g = g0 if i == 0 else gap(d)
+            found = (refined(d, g, d, g) if i == 0
+                     else refined(*last[side], d, g))
             last[side] = (d, g)
-    return None
+            if found is not None:
+                return _Rest(found, y0 + gap(found), y_input)
+    return _Rest(None, None, y_input)
 
 
 class NoBias:
@@ -414,10 +449,9 @@ class ParallelModelBias(OneStepBias):
             predictions whatever the model's steady-state error. Otherwise (or without
             `u0`) the model starts at `y0` with ``d = 0``.
         """
-        y_rest = None
-        if u0 is not None and _rest_input_offset(self.model, u0, y0) is not None:
-            y_rest = _rest_output(self.model, u0, y0)
-        self._start(y0, y_rest)
+        rest = None if u0 is None else _rest_start(self.model, u0, y0)
+        at_rest = rest is not None and rest.offset is not None
+        self._start(y0, rest.y_input if at_rest else None)
 
     def _start(self, y0, y_rest):
         """Start the model at rest at `y_rest` (at `y0` if None), ``d = y0 - y_rest``."""
@@ -664,12 +698,19 @@ class InputDisturbanceFilter(ModelKalmanFilter):
             The input before the run. Where `y0` is a steady state of the model on an
             input within :data:`MAX_INPUT_OFFSET` of `u0` (the plant taken to be at rest
             on `u0`), ``d_u`` starts at the offset to the nearest such input, and the
-            model at rest there (:meth:`ParallelModelBias.reset` on ``u0 + d_u``).
-            Otherwise (or without `u0`) ``d_u = 0`` and the model starts at `y0`.
+            model at rest there, ``d = 0`` (:func:`_rest_start`).
+            Otherwise (or without `u0`) ``d_u = 0`` and the model starts at `y0`. With
+            ``retention < 1`` (a decaying ``d_u``) the offset goes to ``d`` as in
+            :class:`ParallelModelBias`: a decaying start would drift.
         """
-        offset = None if u0 is None else _rest_input_offset(self.model, u0, y0)
-        self._start(y0, None if offset is None else _rest_output(self.model, u0 + offset, y0))
-        offset = 0.0 if offset is None else offset
+        if self.retention < 1.0:
+            super().reset(y0, u0)
+            offset = 0.0
+        else:
+            rest = None if u0 is None else _rest_start(self.model, u0, y0)
+            offset = None if rest is None else rest.offset
+            self._start(y0, None if offset is None else rest.y_offset)
+            offset = 0.0 if offset is None else offset
         self.input_offset = offset
         self.sensitivity = None
         self._offsets = np.full(self.n_input_history, offset)

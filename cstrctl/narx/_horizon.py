@@ -155,10 +155,10 @@ class TankWindows:
     block of :data:`TANK_WINDOWS_AHEAD` at a time in one pass over their inputs.
 
     The carried state is the last call's inputs and contents: a call with the same
-    inputs (the NNMPC's estimate after its solve) or the same shifted by one sample
-    reuses them, any other starts afresh; so the contents never depend on the calls'
-    history, only their cost does. One state per model; a call reads and replaces it
-    whole, so concurrent callers get correct contents.
+    inputs or the same shifted by one sample reuses them, any other starts afresh; so
+    the contents never depend on the calls' history, only their cost does. One state
+    per model; a call reads and replaces it whole, so concurrent callers get correct
+    contents.
 
     Parameters
     ----------

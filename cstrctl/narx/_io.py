@@ -15,6 +15,7 @@ import zipfile
 import numpy as np
 
 from cstrctl._validate import check_finite_positive
+from cstrctl.data._files import atomic_write
 from cstrctl.narx import _net
 from cstrctl.narx._embedding import _max_lag, _raw_span
 
@@ -48,7 +49,8 @@ def save_model(model, path):
         "y_mean_": net.y_mean,
         "y_scale_": net.y_scale,
     }
-    with open(path, "wb") as fh:
+    # replaced only once written whole: an interrupted save leaves the old file
+    with atomic_write(path) as fh:
         np.savez(fh, metadata=np.array(json.dumps(meta)), theta=net.theta,
                  x_mean=net.x_mean, x_scale=net.x_scale)
 
