@@ -178,9 +178,10 @@ _REST_TOLERANCE = 1e-6
 
 
 class _Rest(NamedTuple):
-    """Where a plant at rest puts the model (:func:`_rest_start`)."""
+    """Where a plant at rest puts the model (:func:`_rest_start`); all None where the
+    plant is not taken to be at rest."""
 
-    offset: float | None     # input offset d_u at which the model rests at y0, None if none
+    offset: float | None     # input offset d_u at which the model rests at y0
     y_offset: float | None   # the model's steady state on u0 + offset
     y_input: float | None    # the model's steady state on u0 (None: no stable one)
 
@@ -208,17 +209,19 @@ def _rest_start(model, u0, y0):
     ----------
     model : NARXModel or compatible
         The prediction model.
-    u0 : float
-        The input before the run.
+    u0 : float or None
+        The input before the run (None: unknown, the plant not taken to be at rest).
     y0 : float
         The first measured output.
 
     Returns
     -------
     _Rest
-        ``offset`` (None if no crossing is found), the steady state there and the steady
-        state on `u0` (None where the model has no stable one).
+        ``offset``, the steady state there and the steady state on `u0` (None where the
+        model has no stable one); all None if no crossing is found.
     """
+    if u0 is None:
+        return _Rest(None, None, None)
     from scipy.optimize import brentq  # scipy.optimize only here (slow to import)
 
     def gap(d):
@@ -248,7 +251,7 @@ def _rest_start(model, u0, y0):
             last[side] = (d, g)
             if found is not None:
                 return _Rest(found, y0 + gap(found), y_input)
-    return _Rest(None, None, y_input)
+    return _Rest(None, None, None)
 
 
 class NoBias:
@@ -449,9 +452,7 @@ class ParallelModelBias(OneStepBias):
             predictions whatever the model's steady-state error. Otherwise (or without
             `u0`) the model starts at `y0` with ``d = 0``.
         """
-        rest = None if u0 is None else _rest_start(self.model, u0, y0)
-        at_rest = rest is not None and rest.offset is not None
-        self._start(y0, rest.y_input if at_rest else None)
+        self._start(y0, _rest_start(self.model, u0, y0).y_input)
 
     def _start(self, y0, y_rest):
         """Start the model at rest at `y_rest` (at `y0` if None), ``d = y0 - y_rest``."""
@@ -695,22 +696,17 @@ class InputDisturbanceFilter(ModelKalmanFilter):
         y0 : float
             The first measured output.
         u0 : float, optional
-            The input before the run. Where `y0` is a steady state of the model on an
-            input within :data:`MAX_INPUT_OFFSET` of `u0` (the plant taken to be at rest
-            on `u0`), ``d_u`` starts at the offset to the nearest such input, and the
-            model at rest there, ``d = 0`` (:func:`_rest_start`).
-            Otherwise (or without `u0`) ``d_u = 0`` and the model starts at `y0`. With
-            ``retention < 1`` (a decaying ``d_u``) the offset goes to ``d`` as in
-            :class:`ParallelModelBias`: a decaying start would drift.
+            The input before the run, as in :meth:`ParallelModelBias.reset`; where the
+            plant is taken to be at rest on it, ``d_u`` starts at the offset to the
+            nearest input on which the model rests at `y0`, the model at rest there and
+            ``d = 0`` (:func:`_rest_start`). With ``retention < 1`` (a decaying ``d_u``)
+            the offset goes to ``d`` as in :class:`ParallelModelBias`: a decaying start
+            would drift.
         """
-        if self.retention < 1.0:
-            super().reset(y0, u0)
-            offset = 0.0
-        else:
-            rest = None if u0 is None else _rest_start(self.model, u0, y0)
-            offset = None if rest is None else rest.offset
-            self._start(y0, None if offset is None else rest.y_offset)
-            offset = 0.0 if offset is None else offset
+        rest = _rest_start(self.model, u0, y0)
+        offset = rest.offset if self.retention == 1.0 else None
+        self._start(y0, rest.y_input if offset is None else rest.y_offset)
+        offset = 0.0 if offset is None else offset
         self.input_offset = offset
         self.sensitivity = None
         self._offsets = np.full(self.n_input_history, offset)

@@ -383,7 +383,7 @@ class NNMPC(PredictiveController):
              self._step_context) = saved
 
     def _compute(self, y_measured, r, x):
-        self._step_context = None   # set by this sample's solve (_prepare)
+        self._step_context = None   # set by this sample's solve (_prepare), read by _commit
         self._estimator.correct(y_measured)
         push(self._y_past, y_measured)
         # the model's map plus the disturbance estimate of a free-run estimator
@@ -417,6 +417,5 @@ class NNMPC(PredictiveController):
         # the solve's context holds the past the estimate's one-step prediction starts
         # from (the same histories, nothing changed since): not prepared again
         self._estimator.predict(self._y_past, self._u_past, u, self._step_context)
-        self._step_context = None
         push(self._u_past, u)
         self._u_lagged += self._lag * (u - self._u_lagged)
