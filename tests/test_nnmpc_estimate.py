@@ -9,7 +9,6 @@ setpoint stays at rest under the NNMPC, whatever its model's steady-state error 
 estimators start the model at rest, tests/test_estimators_input.py).
 """
 
-import math
 
 import numpy as np
 import pytest
@@ -26,15 +25,9 @@ pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceW
 MODES = ("one-step", "parallel", "kalman", "input-kalman")
 
 
-def _model(seed, delay, tanks):
+def _model(record, seed, delay, tanks):
     """A small NARX model of a tank-like plant (about a second to fit)."""
-    rng = np.random.default_rng(seed)
-    u = np.repeat(rng.uniform(0.0, 4.0, 200), 10)
-    y = np.zeros(u.size)
-    h = 30.0
-    for t in range(1, u.size):
-        h = max(h + 0.2 * (u[t - 1] + 0.1 - 0.2 * math.sqrt(h)), 1.0)
-        y[t] = 0.8 * y[t - 1] + 0.2 * (20.0 + math.tanh(u[t - 1] - 0.2 * math.sqrt(h)))
+    u, y = record(seed, 200)
     extra = {"input_tanks": ((50.0, 0.1),), "tank_length": 300} if tanks else {}
     return NARXModel(2, 2, input_delay=delay, hidden_layer_size=4, max_nfev=20,
                      random_state=seed, **extra).fit(u, y, dt=0.2)
@@ -56,9 +49,9 @@ def _state(est):
 @pytest.mark.parametrize(("seed", "delay", "tanks", "horizon"),
                          [(0, 0, False, 7), (1, 1, False, 2), (2, 0, True, 7),
                           (3, 1, True, 5)])
-def test_an_estimate_from_the_solve_context_equals_one_from_scratch(mode, seed, delay,
-                                                                    tanks, horizon):
-    model = _model(seed, delay, tanks)
+def test_an_estimate_from_the_solve_context_equals_one_from_scratch(
+        tank_like_record, mode, seed, delay, tanks, horizon):
+    model = _model(tank_like_record, seed, delay, tanks)
     rng = np.random.default_rng(10 + seed)
     with_context, from_scratch = _estimator(mode, model), _estimator(mode, model)
     # the plant at rest on u0 = 1 where the model rests on 1.2: 'input-kalman' starts
@@ -100,8 +93,8 @@ class _PreparedAgain(NNMPC):
 
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("seed", [0, 3])
-def test_the_closed_loop_is_the_same_with_the_context_reused(mode, seed):
-    model = _model(seed, seed % 2, tanks=seed > 0)
+def test_the_closed_loop_is_the_same_with_the_context_reused(tank_like_record, mode, seed):
+    model = _model(tank_like_record, seed, seed % 2, tanks=seed > 0)
     sc = scenario("steps", n_samples=100, reference=[21.0] * 50 + [20.0] * 50)
     config = NNMPCConfig(bias_correction=mode)
     reused = run_closed_loop(CSTR(), NNMPC(model, config), sc)

@@ -127,14 +127,8 @@ def test_a_history_that_moves_on_computes_no_window_between_blocks(monkeypatch):
     assert len(computed) <= 1 + math.ceil(600 / ahead)
 
 
-def _tank_model(seed):
-    rng = np.random.default_rng(seed)
-    u = np.repeat(rng.uniform(0.0, 4.0, 300), 10)
-    y = np.zeros(u.size)
-    h = 30.0
-    for t in range(1, u.size):
-        h = max(h + 0.2 * (u[t - 1] + 0.1 - 0.2 * math.sqrt(h)), 1.0)
-        y[t] = 0.8 * y[t - 1] + 0.2 * (20.0 + math.tanh(u[t - 1] - 0.2 * math.sqrt(h)))
+def _tank_model(record, seed):
+    u, y = record(seed, 300)
     return NARXModel(1, 1, hidden_layer_size=4, input_tanks=((50.0, 0.1),),
                      tank_length=400, max_nfev=30, random_state=seed).fit(u, y, dt=0.2)
 
@@ -150,8 +144,8 @@ class _Fresh(_horizon.TankWindows):
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_closed_loop_is_the_same_with_carried_windows(path, seed):
-    model = _tank_model(seed)
+def test_closed_loop_is_the_same_with_carried_windows(path, seed, tank_like_record):
+    model = _tank_model(tank_like_record, seed)
     plant = CSTR()
     sc = scenario("steps", n_samples=120, reference=[21.0] * 60 + [20.0] * 60)
     config = NNMPCConfig(bias_correction="kalman")
