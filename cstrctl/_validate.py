@@ -73,7 +73,7 @@ def as_float_array(name, value, *, shape, allow_column=False):
         if allow_column and len(shape) == 1:
             wanted += " or (n, 1)"
         raise ValueError(f"`{name}` must have shape {wanted}; got {arr.shape}.")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():  # the method: no np.all wrapper on every call
         raise ValueError(f"`{name}` must be finite; got NaN or inf.")
     return arr
 

@@ -487,22 +487,34 @@ class CSTR:
         return self._integrate(x0, w1, dt, 1, rtol, atol)[0]
 
     def _integrate(self, x0, w1, dt, n_steps, rtol, atol):
-        p = self.params
-        w1 = float(w1)
-
-        def fun(t, x):
-            h = max(x[0], p.h_min)
-            cb = x[1]
-            return (w1 + p.w2 - OUTFLOW_COEFF * math.sqrt(h),
-                    ((p.Cb1 - cb) * w1 + (p.Cb2 - cb) * p.w2) / h
-                    - p.k1 * cb / (1 + p.k2 * cb) ** 2)
-
-        t_eval = dt * np.arange(n_steps + 1)
+        fun = self._rhs(float(w1))
+        t_eval = (0.0, dt) if n_steps == 1 else dt * np.arange(n_steps + 1)
         x, info = odeint(fun, x0, t_eval, rtol=rtol, atol=atol, tfirst=True,
                          full_output=True, mxstep=100_000)
         if info["message"] != "Integration successful.":
             raise RuntimeError(f"integration failed at x0={x0}, w1={w1}: {info['message']}")
         return x[1:]
+
+    def _rhs(self, w1):
+        """The right-hand side ``f(t, x)`` with the input `w1` held, for ``odeint``.
+
+        The parameters are bound as local floats and the state is read with one
+        ``tolist``: the integrator calls it about 17 times a sample, and attribute and
+        numpy-scalar reads were a third of a closed loop's plant time. The arithmetic is
+        the model's equations term for term (the same rounding as written out).
+        """
+        p = self.params
+        inflow, w2, cb1, cb2, k1, k2 = w1 + p.w2, p.w2, p.Cb1, p.Cb2, p.k1, p.k2
+        h_min, outflow = p.h_min, OUTFLOW_COEFF
+
+        def fun(t, x):
+            h, cb = x.tolist()
+            if h < h_min:
+                h = h_min
+            return (inflow - outflow * math.sqrt(h),
+                    ((cb1 - cb) * w1 + (cb2 - cb) * w2) / h - k1 * cb / (1 + k2 * cb) ** 2)
+
+        return fun
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

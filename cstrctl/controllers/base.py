@@ -195,14 +195,14 @@ class Controller(abc.ABC):
             if self.strict:
                 raise ControllerError(f"{type(self).__name__} step failed: {exc}") from exc
             u, info = None, StepInfo(success=False, status=-1, message=str(exc))
-        if u is None or not np.isfinite(u) or not info.success:
+        if u is None or not math.isfinite(u) or not info.success:
             if self.strict:
                 raise ControllerError(f"{type(self).__name__} step failed: {info.message}")
             info.success = False
             u = self._fallback()
         if not info.success:
             self.n_failed += 1
-        u = float(np.clip(u, self.u_min, self.u_max))
+        u = min(max(float(u), self.u_min), self.u_max)
         info.solve_time = time.perf_counter() - start
         self.last_info = info
         self.u_last = u
