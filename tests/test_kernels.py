@@ -7,7 +7,9 @@
   both activations; numba's kernel and the numpy path alike.
 - Each compiled kernel against its interpreted source or its numpy twin: the box QP
   (and a brute-force minimiser), the NNMPC's compiled Gauss-Newton solve against the
-  Python optimiser (plans, iterations, status) and closed loops with either path.
+  Python optimiser (plans, iterations, status) and closed loops with either path, the
+  RK4 of the ideal NMPC and of the peak guard's parallel plant (against the RK4 on the
+  plant's numpy right-hand side).
 """
 
 from __future__ import annotations
@@ -22,10 +24,10 @@ import warnings
 import numpy as np
 import pytest
 
-from cstrctl import CSTR
+from cstrctl import CSTR, CSTRParams
 from cstrctl._compiled import ENV_VAR, compiled
 from cstrctl._constants import BIAS_CORRECTIONS
-from cstrctl.controllers import NNMPC, NNMPCConfig, _qp
+from cstrctl.controllers import NNMPC, NNMPCConfig, _qp, _rk4
 from cstrctl.controllers import nnmpc as nnmpc_module
 from cstrctl.data import IdentificationConfig, generate_identification_data
 from cstrctl.narx import NARXModel, _horizon, _kernel
@@ -295,6 +297,70 @@ def test_closed_loop_is_the_same_with_either_path(cstr_model, monkeypatch, bias)
     np.testing.assert_allclose(fast.u, slow.u, rtol=1e-8, atol=1e-10)
     np.testing.assert_array_equal(fast.iterations, slow.iterations)
     assert fast.n_failed == slow.n_failed == 0
+
+
+# ------------------------------------------- the RK4 of the ideal NMPC and the peak guard
+#: Plants whose equations the RK4 integrates: nominal and two mismatches.
+RK4_PLANTS = [CSTR(), CSTR(CSTRParams().replace(k1=1.1, Cb1=22.0)),
+              CSTR(CSTRParams().replace(k2=0.8, w2=0.12))]
+
+#: States ``[h, Cb]``: on the upper branch, low, and below ``h_min`` (the clamped level).
+RK4_STATES = [(25.0, 21.0), (100.0, 22.5), (2.0, 5.0), (1e-5, 20.0)]
+
+
+def _rk4_cases(seed):
+    rng = np.random.default_rng(seed)
+    for plant in RK4_PLANTS:
+        for x in RK4_STATES:
+            for substeps in (1, 4):
+                yield plant, np.array(x), rng.uniform(0.0, 4.0, 7), substeps
+
+
+@needs_numba
+def test_compiled_rk4_is_its_interpreted_source():
+    horizon, sample = _rk4._horizon_kernel(), _rk4._sample_kernel()
+    assert horizon is not _rk4._rk4_horizon_loops and sample is not _rk4._rk4_sample_loops
+    for plant, x, u, substeps in _rk4_cases(0):
+        args = (x[0], x[1], u, 0.2, substeps, *_rk4._constants(plant))
+        y, dy = np.empty(7), np.zeros((7, 7))
+        y_ref, dy_ref = np.empty(7), np.zeros((7, 7))
+        horizon(*args, y, dy)
+        _rk4._rk4_horizon_loops(*args, y_ref, dy_ref)
+        np.testing.assert_allclose(y, y_ref, rtol=1e-13)
+        np.testing.assert_allclose(dy, dy_ref, rtol=1e-12, atol=1e-14)
+        args = (x[0], x[1], u[0], 0.2, substeps, *_rk4._constants(plant))
+        np.testing.assert_allclose(sample(*args), _rk4._rk4_sample_loops(*args), rtol=1e-13)
+
+
+def _numpy_rk4(plant, x, w, dt, substeps):
+    """RK4 on the plant's numpy ``rhs`` (the guard's parallel plant before the kernel)."""
+    f, h = plant.rhs, dt / substeps
+    for _ in range(substeps):
+        k1 = f(0.0, x, w)
+        k2 = f(0.0, x + 0.5 * h * k1, w)
+        k3 = f(0.0, x + 0.5 * h * k2, w)
+        k4 = f(0.0, x + h * k3, w)
+        x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+@pytest.mark.parametrize("compiled_path", [False, True])
+def test_rk4_sample_is_the_numpy_rk4_and_the_horizon_its_last_state(compiled_path,
+                                                                    monkeypatch):
+    if compiled_path and not HAS_NUMBA:
+        pytest.skip("numba (the 'fast' extra) not installed")
+    if not compiled_path:
+        monkeypatch.setattr(_rk4, "_horizon_kernel", lambda: _rk4._rk4_horizon_loops)
+        monkeypatch.setattr(_rk4, "_sample_kernel", lambda: _rk4._rk4_sample_loops)
+    for plant, x, u, substeps in _rk4_cases(1):
+        state = reference = x
+        for w in u:
+            state = _rk4.rk4_sample(plant, state, w, 0.2, substeps)
+            reference = _numpy_rk4(plant, reference, w, 0.2, substeps)
+            np.testing.assert_allclose(state, reference, rtol=1e-13)
+        # the horizon's last concentration is the state the samples reached
+        y, _ = _rk4.rk4_horizon(plant, x, u, 0.2, substeps)
+        assert y[-1] == pytest.approx(state[1], rel=1e-13)
 
 
 # ------------------------------------------------------------------ the compiler helper

@@ -15,6 +15,7 @@ from cstrctl.controllers import (
     MPCConfig,
     NMPCConfig,
     NNMPCConfig,
+    _rk4,
 )
 from cstrctl.controllers._cost import HorizonCost
 from cstrctl.controllers._lmpc_qp import QPResult
@@ -183,7 +184,10 @@ def test_box_qp_matches_brute_force(n):
 
 
 # ------------------------------------------------------ gradients vs finite diff
-def test_rk4_horizon_matches_exact_plant_and_fd():
+@pytest.mark.parametrize("interpreted", [False, True], ids=["default", "interpreted"])
+def test_rk4_horizon_matches_exact_plant_and_fd(interpreted, monkeypatch):
+    if interpreted:  # the Python source of the kernel, whether or not numba compiles it
+        monkeypatch.setattr(_rk4, "_horizon_kernel", lambda: _rk4._rk4_horizon_loops)
     rng = np.random.default_rng(0)
     u = rng.uniform(0, 4, 7)
     x0 = np.array([25.0, 21.0])

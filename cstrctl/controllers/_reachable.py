@@ -23,6 +23,7 @@ import weakref
 
 import numpy as np
 
+from cstrctl.controllers._rk4 import rk4_sample
 from cstrctl.plant import SteadyStateMap
 
 __all__ = ["EVIDENCE_ERROR", "EVIDENCE_WINDOW", "INPUT_LAG_TIME", "MODEL_MAP_START",
@@ -430,15 +431,7 @@ class ParallelPlantOffset:
         u : float
             The input applied over the coming sample.
         """
-        f, h = self.plant.rhs, self.dt / self.substeps
-        x = self.x
-        for _ in range(self.substeps):
-            k1 = f(0.0, x, u)
-            k2 = f(0.0, x + 0.5 * h * k1, u)
-            k3 = f(0.0, x + 0.5 * h * k2, u)
-            k4 = f(0.0, x + h * k3, u)
-            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        self.x = x
+        self.x = rk4_sample(self.plant, self.x, u, self.dt, self.substeps)
 
     def offset(self, y_measured):
         """The measurement minus the simulated nominal concentration.

@@ -7,17 +7,15 @@ others.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-
-import numpy as np
 
 from cstrctl._constants import DEFAULT_METHOD, METHODS
 from cstrctl._validate import as_float_array, check_finite_positive, check_int
 from cstrctl.controllers._reachable import plant_peak_guard
 from cstrctl.controllers._receding import PredictiveController
+from cstrctl.controllers._rk4 import rk4_horizon
 from cstrctl.controllers.config import MAX_ITER, MPCConfig
-from cstrctl.plant import CSTR, OUTFLOW_COEFF
+from cstrctl.plant import CSTR
 
 __all__ = ["IdealNMPC", "NMPCConfig", "rk4_horizon"]
 
@@ -70,104 +68,6 @@ class NMPCConfig(MPCConfig):
         check_int("substeps", self.substeps, minimum=1, maximum=MAX_SUBSTEPS)
         check_int("max_iter", self.max_iter, minimum=1, maximum=MAX_ITER)
         check_finite_positive("tol", self.tol)
-
-
-def rk4_horizon(plant, x0, u, dt, substeps):
-    """Predict ``Cb`` over a horizon with RK4 and its exact derivative.
-
-    The derivative is that of the discrete RK4 map itself (the variational equations
-    integrated with the same stages), so gradients are exact for the discretised model.
-
-    Parameters
-    ----------
-    plant : CSTR
-        The plant whose equations are integrated.
-    x0 : ndarray, shape (2,)
-        State ``[h, Cb]`` now.
-    u : ndarray, shape (N,)
-        Inputs ``u(k), ..., u(k+N-1)``, each held one sample.
-    dt : float
-        Sample time (s).
-    substeps : int
-        RK4 steps per sample.
-
-    Returns
-    -------
-    y : ndarray, shape (N,)
-        ``Cb(k+1), ..., Cb(k+N)``.
-    dy_du : ndarray, shape (N, N)
-        ``d y[i] / d u[j]``, lower triangular.
-    """
-    p = plant.params
-    Cb1, Cb2, k1, k2, w2, h_min = p.Cb1, p.Cb2, p.k1, p.k2, p.w2, p.h_min
-    half_c = 0.5 * OUTFLOW_COEFF
-    sq = math.sqrt
-
-    def stage(h, c, w, q):
-        # one RK4 stage: the rhs at (h, c) and the tangent's derivative J @ q + [0 | B],
-        # for the tangent q = (dh/dh0, dh/dc0, dh/du, dc/dh0, dc/dc0, dc/du); scalar
-        # arithmetic (numpy's per-call overhead dominates on two states)
-        active = h > h_min
-        hh = h if active else h_min
-        rh = sq(hh)
-        den = 1.0 + k2 * c
-        inflow = (Cb1 - c) * w + (Cb2 - c) * w2
-        dh = w + w2 - OUTFLOW_COEFF * rh
-        dc = inflow / hh - k1 * c / (den * den)
-        a00 = -half_c / rh if active else 0.0
-        a10 = -inflow / (hh * hh) if active else 0.0
-        a11 = -(w + w2) / hh - k1 * (1.0 - k2 * c) / (den * den * den)
-        b1 = (Cb1 - c) / hh
-        return dh, dc, (a00 * q[0], a00 * q[1], a00 * q[2] + 1.0,
-                        a10 * q[0] + a11 * q[3], a10 * q[1] + a11 * q[4],
-                        a10 * q[2] + a11 * q[5] + b1)
-
-    n = u.size
-    hstep = dt / substeps
-    s = 0.5 * hstep
-    w6 = hstep / 6.0
-    h, c = float(x0[0]), float(x0[1])
-    y = np.empty(n)
-    # per-sample discrete Jacobians: x+ = F(x, u), A_m = dF/dx, B_m = dF/du
-    As = []
-    Bs = []
-    for m in range(n):
-        w = float(u[m])
-        # tangent [dx/dx0 | dx/du] over this sample, from the identity; the stages'
-        # tangents are written out (one more helper call per stage: a quarter slower)
-        p00, p01, g0, p10, p11, g1 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0
-        for _ in range(substeps):
-            f1h, f1c, d1 = stage(h, c, w, (p00, p01, g0, p10, p11, g1))
-            f2h, f2c, d2 = stage(h + s * f1h, c + s * f1c, w,
-                                 (p00 + s * d1[0], p01 + s * d1[1], g0 + s * d1[2],
-                                  p10 + s * d1[3], p11 + s * d1[4], g1 + s * d1[5]))
-            f3h, f3c, d3 = stage(h + s * f2h, c + s * f2c, w,
-                                 (p00 + s * d2[0], p01 + s * d2[1], g0 + s * d2[2],
-                                  p10 + s * d2[3], p11 + s * d2[4], g1 + s * d2[5]))
-            f4h, f4c, d4 = stage(h + hstep * f3h, c + hstep * f3c, w,
-                                 (p00 + hstep * d3[0], p01 + hstep * d3[1],
-                                  g0 + hstep * d3[2], p10 + hstep * d3[3],
-                                  p11 + hstep * d3[4], g1 + hstep * d3[5]))
-            h = h + w6 * (f1h + 2.0 * f2h + 2.0 * f3h + f4h)
-            c = c + w6 * (f1c + 2.0 * f2c + 2.0 * f3c + f4c)
-            p00 += w6 * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0])
-            p01 += w6 * (d1[1] + 2.0 * d2[1] + 2.0 * d3[1] + d4[1])
-            g0 += w6 * (d1[2] + 2.0 * d2[2] + 2.0 * d3[2] + d4[2])
-            p10 += w6 * (d1[3] + 2.0 * d2[3] + 2.0 * d3[3] + d4[3])
-            p11 += w6 * (d1[4] + 2.0 * d2[4] + 2.0 * d3[4] + d4[4])
-            g1 += w6 * (d1[5] + 2.0 * d2[5] + 2.0 * d3[5] + d4[5])
-        y[m] = c
-        As.append((p00, p01, p10, p11))
-        Bs.append((g0, g1))
-    dy = np.zeros((n, n))
-    for j in range(n):
-        s0, s1 = Bs[j]
-        dy[j, j] = s1
-        for m in range(j + 1, n):
-            a = As[m]
-            s0, s1 = a[0] * s0 + a[1] * s1, a[2] * s0 + a[3] * s1
-            dy[m, j] = s1
-    return y, dy
 
 
 class IdealNMPC(PredictiveController):
