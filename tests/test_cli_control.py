@@ -215,8 +215,9 @@ def test_control_without_a_model_fits_the_runs_model_and_gives_its_iae(quick_run
 
 @pytest.mark.slow
 def test_the_runs_model_files_reproduce_its_summary(quick_run):
-    from cstrctl.validation import validate_model
-    from cstrctl.workflow import make_record, noisy_test_record
+    from cstrctl import CSTR
+    from cstrctl.validation import check_steady_states, validate_model
+    from cstrctl.workflow import make_record, noisy_test_record, stages
 
     out, summary = _quick_summary(quick_run)
     assert summary["models"] == {name: f"models/{name}.npz" for name in MODEL_PRESETS}
@@ -235,6 +236,10 @@ def test_the_runs_model_files_reproduce_its_summary(quick_run):
             key = "billings" if record == "test" else "billings_noisy_test"
             assert {t.name: t.n_outside for t in val.correlation[record]} == \
                 {t: v["n_outside"] for t, v in entry[key].items()}
+        # the steady-state check of the file's model, on the run's grid
+        plant = CSTR(config.plant)
+        check = check_steady_states(model, plant, stages.operating_inputs(config, plant))
+        assert check.to_dict() == entry["steady_state"]
 
 
 @pytest.mark.parametrize("command", ["control", "bench"])

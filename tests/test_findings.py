@@ -265,6 +265,29 @@ def test_no_loss_anywhere_is_said():
                                     "2 % of the best controller's."]
 
 
+@pytest.mark.parametrize("wrong, missing, error", [
+    ([], 0, 0.29), ([[0.32, 0.87]], 0, 6.6), ([], 3, 1.2), ([[3.2, 4.0]], 29, None)])
+def test_the_steady_state_checks_are_stated_with_the_verdicts(wrong, missing, error):
+    s = summary()
+    for name in ("paper", "control"):
+        s["identification"][name]["steady_state"] = {
+            "u_min": 0.3212, "u_max": 4.0, "n_inputs": 41, "max_abs_error": error,
+            "n_missing": missing, "wrong_sign": wrong,
+            "verdict": "failed" if wrong or missing else "passed"}
+    lines = _section(s, "Validation")
+    control = next(x for x in lines if x.startswith("'control'"))
+    assert "steady states on w1 0.32-4.00 l/s: " in control
+    if not wrong and not missing:
+        assert "steady states on w1 0.32-4.00 l/s: pass, max |e| 0.29 mol/l." in control
+    for a, b in wrong:
+        assert f"gain sign wrong on {a:.2f}-{b:.2f}" in control
+    assert (f"none stable at {missing} of 41 inputs" in control) == bool(missing)
+    assert ("max |e|" in control) == (error is not None)
+    # a model without the check (an older summary.json) says nothing about it
+    best = next(x for x in lines if x.startswith("'best'"))
+    assert "steady states" not in best
+
+
 def test_warnings_not_stated_above_are_listed():
     s = summary()
     s["warnings"] = ["model paper: correlation tests failed on the test record (ee; N = 9)",

@@ -32,7 +32,7 @@ from cstrctl.plant import CSTR, CSTRParams
 from cstrctl.reports._pages import _fmt
 from cstrctl.scenarios import mismatch_scenario
 from cstrctl.simulation import Scenario, run_closed_loop, scenario
-from cstrctl.validation import correlation_tests
+from cstrctl.validation import SteadyStateCheck, correlation_tests
 from cstrctl.workflow import ConfigError, RunConfig, load_config, outputs, stages
 
 IDENT_KEYS = ("nrmse_one_step_test", "nrmse_k_step_test", "nrmse_free_run_test")
@@ -604,6 +604,7 @@ class _Recorder:
                                 ("one_step", "k_step", "free_run"), 0.0))
         monkeypatch.setattr(stages, "validate_model", lambda model, records, **kwargs:
                             rec.validations.append((model, records, kwargs)))
+        monkeypatch.setattr(stages, "check_steady_states", lambda model, plant, grid: None)
         monkeypatch.setattr(stages.SteadyStateMap, "from_plant", classmethod(
             lambda cls, plant, n_points=400: None))
         for name in ("NNMPC", "IdealNMPC", "LinearMPC", "OpenLoop"):
@@ -869,6 +870,41 @@ def test_warnings_name_the_setpoints_a_guard_limited():
         f"closed loop steps/nnmpc: {limited[0]}",
         "closed loop near-peak/lmpc: 1 failed controller steps",
         f"closed loop near-peak/lmpc: {limited[1]}"]
+
+
+def _check(model):
+    """A SteadyStateCheck on three inputs where the plant's map rises twice."""
+    return SteadyStateCheck(u=np.array([0.5, 1.0, 1.5]), plant=np.array([20.0, 21.0, 21.5]),
+                            model=np.array(model, dtype=float))
+
+
+def test_warnings_name_the_models_whose_steady_states_fail():
+    result = _result()
+    result.steady_states = {"paper": _check([22.0, 21.0, 21.4]),   # falls, then rises
+                            "best": _check([20.3, 21.2, 21.6]),    # off, the right signs
+                            "control": _check([20.0, np.nan, 21.5])}
+    assert workflow.run_warnings(result) == [
+        "model paper: its steady-state gain has the wrong sign on w1 in [0.50, 1.00] l/s "
+        "(its steady states on held inputs against the plant's)",
+        "model control: no stable steady state at 1 of 3 inputs (w1 1.00 to 1.00 l/s) "
+        "(its steady states on held inputs against the plant's)"]
+
+
+@pytest.mark.parametrize("config", [RunConfig(), RunConfig().quick(),
+                                    RunConfig().replace(plant={"k1": 1.1})])
+def test_the_steady_state_check_spans_the_inputs_that_hold_the_lowest_setpoint(config):
+    plant = CSTR(config.plant)
+    grid = stages.operating_inputs(config, plant)
+    lowest = min(float(np.min(sc.reference_signal()))
+                 for sc in stages.make_scenarios(config, plant).values())
+    assert grid.size == stages.N_STEADY_STATE_INPUTS and np.all(np.diff(grid) > 0)
+    assert plant.steady_states(grid[0])[0].Cb == pytest.approx(lowest, abs=1e-9)
+    # the map comes down to the lowest setpoint again only above the input bound, or at
+    # the grid's end
+    end = plant.steady_states(grid[-1])[0].Cb
+    assert grid[-1] == plant.params.u_max or end == pytest.approx(lowest, abs=1e-9)
+    inside = [plant.steady_states(w)[0].Cb for w in grid[1:-1]]
+    assert min(inside) >= lowest - 1e-9
 
 
 class _WarningController(OpenLoop):

@@ -220,7 +220,8 @@ def test_identification_table_gives_structure_errors_and_verdicts(validated):
     page = _page(reports.run_report(result), "identification-statistics")
     _, header, rows = page.args
     assert header[:5] == ["model", "dt (s)", "structure", "weights", "record"]
-    assert header[-2:] == ["correlation tests\nnoise-free", "correlation tests\nnoise sigma 0.01"]
+    assert header[-3:] == ["correlation tests\nnoise-free", "correlation tests\nnoise sigma 0.01",
+                           "steady states\nmax |e| (mol/l)"]
     assert len(rows) == 3 * len(TINY)
     for i, name in enumerate(TINY):
         model, val = result.models[name], result.identification[name]
@@ -237,6 +238,10 @@ def test_identification_table_gives_structure_errors_and_verdicts(validated):
         assert others[-1][9].endswith(
             f"N {result.identification_noisy[name].correlation['test_noisy'].n_samples}")
         assert first[9] == others[0][9] == ""
+        # the steady-state check on the model's first row only
+        assert first[10] == reports.steady_state_cell(result.steady_states[name])
+        assert first[10].startswith(("pass, ", "FAIL "))
+        assert all(row[10] == "" for row in others)
     assert reports.structure_cell(result.models["control"]) == \
         "8-3-1, na=2 nb=2 nk=0 + 4 block means, one_step loss"
 

@@ -35,6 +35,7 @@ from cstrctl.reports._identification import (
     correlation_verdict,
     identification_pages,
     identification_tables,
+    steady_state_cell,
     structure_cell,
     structure_text,
 )
@@ -63,6 +64,7 @@ __all__ = [
     "layout_text",
     "nnmpc_model_line",
     "run_report",
+    "steady_state_cell",
     "structure_cell",
     "structure_text",
     "table_figure",

@@ -167,6 +167,17 @@ def _verdicts(tests):
                                if n else "")
 
 
+def _steady_state(check):
+    """'steady states on w1 0.32-4.00 l/s: pass, max |e| 0.29 mol/l' (or what failed)."""
+    text = f"steady states on w1 {check['u_min']:.2f}-{check['u_max']:.2f} l/s: "
+    faults = [f"gain sign wrong on {a:.2f}-{b:.2f}" for a, b in check.get("wrong_sign", ())]
+    if check.get("n_missing"):
+        faults.append(f"none stable at {check['n_missing']} of {check['n_inputs']} inputs")
+    text += "FAIL (" + ", ".join(faults) + ")" if faults else "pass"
+    error = check.get("max_abs_error")
+    return text + (f", max |e| {_g(error)} mol/l" if error is not None else "")
+
+
 def _validation_findings(summary):
     out = []
     verdicts = []
@@ -178,6 +189,9 @@ def _validation_findings(summary):
         if noisy:
             text += (f"; with measurement noise of sigma {_g(entry.get('noise_std_noisy_test'))}"
                      f": {_verdicts(noisy)}")
+        steady = entry.get("steady_state")
+        if steady:
+            text += f"; {_steady_state(steady)}"
         out.append(text + ".")
     if "failed" in verdicts:
         out.append("A failed test is structure a model misses, however small; the page "
@@ -351,7 +365,7 @@ def findings(summary):
     sections = [
         ("Which model controls, and why", _model_findings(summary)),
         ("The paper's network in free run", _paper_findings(summary)),
-        ("Validation verdicts (Billings-Voon and Billings-Zhu tests)",
+        ("Validation verdicts: correlation tests, steady states",
          _validation_findings(summary)),
         ("Who wins each scenario (IAE, lower is better)", _win_findings(summary)),
         ("Where the NNMPC loses, and why", _loss_findings(summary)),

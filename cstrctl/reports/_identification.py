@@ -14,11 +14,13 @@ import functools
 import textwrap
 import types
 
+import numpy as np
+
 from cstrctl.narx._embedding import block_lengths
 from cstrctl.reports._pages import PAGE_SIZE, table_figure, text_figure
 
 __all__ = ["correlation_n_samples", "correlation_verdict", "identification_pages",
-           "identification_tables", "structure_cell", "structure_text"]
+           "identification_tables", "steady_state_cell", "structure_cell", "structure_text"]
 
 
 def structure_text(name, model):
@@ -159,6 +161,26 @@ def _input_memory(model):
     return [f"{n} {what}{'s' if n > 1 else ''}" for n, what in counts if n]
 
 
+def steady_state_cell(check):
+    """'pass, 0.29', 'FAIL sign, 2.6', 'FAIL unstable 30/41': one model's steady states.
+
+    Parameters
+    ----------
+    check : SteadyStateCheck
+        The model's check (:func:`cstrctl.validation.check_steady_states`).
+
+    Returns
+    -------
+    str
+    """
+    error = f"{check.max_error:.2g}" if np.isfinite(check.max_error) else ""
+    if check.verdict == "passed":
+        return f"pass, {error}"
+    faults = (["sign"] if check.wrong_sign else []) + (
+        [f"unstable {check.missing.size}/{check.u.size}"] if check.missing.size else [])
+    return "FAIL " + " ".join(faults) + (f", {error}" if error else "")
+
+
 def _noisy_tests(result, name):
     val = result.identification_noisy.get(name)
     return None if val is None else next(iter(val.correlation.values()))
@@ -172,6 +194,9 @@ def identification_tables(report, result):
     header = ["model", "dt (s)", "structure", "weights", "record", "NRMSE\n1-step",
               f"NRMSE\n{k}-step", "NRMSE\nfree run", "correlation tests\nnoise-free"] + \
         ([f"correlation tests\nnoise sigma {sigma:g}"] if noisy else [])
+    checks = result.steady_states
+    if checks:
+        header.append("steady states\nmax |e| (mol/l)")
     rows = []
     for name, val in result.identification.items():
         model = result.models[name]
@@ -184,7 +209,11 @@ def identification_tables(report, result):
             if noisy:
                 tests = _noisy_tests(result, name)
                 row.append(_tests_cell(tests) if record == "test" and tests else "")
+            if checks:
+                row.append(steady_state_cell(checks[name]) if i == 0 and name in checks
+                           else "")
             rows.append(row)
+    grid = next(iter(checks.values())).u if checks else None
     report.add("identification-statistics", functools.partial(
         table_figure, "Identification: structure, NRMSE = RMSE / std(y), correlation tests",
         header, rows,
@@ -197,7 +226,12 @@ def identification_tables(report, result):
               "insufficient data) and the residual samples N they rest on"
               + (f"; on the test record also with white measurement noise of sigma {sigma:g} "
                  "mol/l on Cb (the page 'Which model controls' says what each verdict means "
-                 "for control)." if noisy else ".")), png=False)
+                 "for control)" if noisy else "")
+              + (f". Steady states: each model's stable steady state on {grid.size} held "
+                 f"inputs w1 from {grid[0]:.2f} to {grid[-1]:.2f} l/s (where the plant rests "
+                 "at or above the lowest setpoint) against the plant's, the largest error; "
+                 "FAIL where the slope of its map has the wrong sign (sign) or no steady "
+                 "state is stable (unstable)." if checks else ".")), png=False)
     first = next(iter(result.identification.values())).correlation["test"]
     header = ["model", "record", "N"] + [t.text for t in first]
     rows = []
@@ -247,6 +281,23 @@ def _why(name, model, config):
     return text[0].upper() + text[1:]
 
 
+def _steady_state_text(check):
+    """What the NNMPC's model does on held inputs, and what that means for control."""
+    text = (f"On inputs held from {check.u[0]:.2f} to {check.u[-1]:.2f} l/s (where the plant "
+            "rests at or above the lowest setpoint) ")
+    if np.isfinite(check.max_error):
+        text += (f"the model comes to rest within {check.max_error:.2g} mol/l of the "
+                 "plant's steady state")
+    problems = check.problems()
+    text += ("; but " + "; ".join(problems) if problems else "") + ". "
+    return text + ("The NNMPC reads this map where it holds the plant at rest: its estimate "
+                   "starts the model at rest on it and its peak guard limits the setpoint to "
+                   "its maximum. Its predictions over the horizon rest on the model's "
+                   "short-term response instead, so a static map that is off (in level, or "
+                   "in the sign of its slope) shows at rest and near the peak rather than "
+                   "in the transients.")
+
+
 def _paragraph(text, width=112):
     return [*textwrap.wrap(text, width), ""]
 
@@ -271,6 +322,8 @@ def _verdict_lines(result):
             f"from the measured outputs over its horizon N2 = {config.nnmpc.N2}, so the "
             f"{k}-step error is the one it sees; the free-run error says whether the model "
             "could also stand in for the plant in a simulation.")
+        if name in result.steady_states:
+            lines += _paragraph(_steady_state_text(result.steady_states[name]))
     sigma = config.validation.noise_std
     lines += ["What the correlation-test verdicts mean for control", ""]
     lines += _paragraph(

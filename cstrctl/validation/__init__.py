@@ -23,7 +23,10 @@ The parts, in the order they import each other:
 * ``billings`` -- :func:`correlation`, :func:`correlation_tests` and
   :func:`correlation_min_samples`;
 * ``statistics`` -- :class:`FitStatistics` and :func:`fit_statistics`;
-* ``model`` -- :class:`Prediction`, :class:`ValidationResult` and :func:`validate_model`.
+* ``model`` -- :class:`Prediction`, :class:`ValidationResult` and :func:`validate_model`;
+* ``steady_state`` -- :class:`SteadyStateCheck` and :func:`check_steady_states`, the
+  model's steady states against the plant's on held inputs (the static map a controller
+  leans on; a model can free-run well on a record and rest at the wrong output).
 
 The figures are drawn by :mod:`cstrctl.plotting.validation`; importing this package does
 not import matplotlib.
@@ -43,6 +46,7 @@ from cstrctl.validation.model import (
     validate_model,
 )
 from cstrctl.validation.statistics import FitStatistics, fit_statistics
+from cstrctl.validation.steady_state import SteadyStateCheck, check_steady_states
 from cstrctl.validation.verdict import (
     VERDICTS,
     CorrelationTest,
@@ -57,7 +61,9 @@ __all__ = [
     "CorrelationTestResult",
     "FitStatistics",
     "Prediction",
+    "SteadyStateCheck",
     "ValidationResult",
+    "check_steady_states",
     "correlation",
     "correlation_min_samples",
     "correlation_tests",

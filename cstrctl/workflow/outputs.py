@@ -140,9 +140,10 @@ def run_warnings(result):
 
     Failed controller steps and setpoints a controller's peak guard limited (per scenario
     and controller), models whose correlation tests fail or have too few samples on the
-    test record, scenarios with setpoints the run's plant cannot hold, and seeds or
-    settings outside the tested configurations (the defaults and :meth:`RunConfig.quick`,
-    the configurations of the README's figures).
+    test record, models whose steady states have the wrong gain sign or none stable in
+    the control region (``RunResult.steady_states``), scenarios with setpoints the run's
+    plant cannot hold, and seeds or settings outside the tested configurations (the
+    defaults and :meth:`RunConfig.quick`, the configurations of the README's figures).
 
     Parameters
     ----------
@@ -164,6 +165,10 @@ def run_warnings(result):
             out.append(f"model {name}: correlation tests have insufficient data on the test "
                        f"record ({', '.join(tests.insufficient)}; "
                        f"N = {tests.n_samples})")
+    for name, check in result.steady_states.items():
+        for problem in check.problems():
+            out.append(f"model {name}: {problem} (its steady states on held inputs "
+                       "against the plant's)")
     for scenario, runs in result.closed_loop.items():
         metrics = {controller: res.metrics() for controller, res in runs.items()}
         for controller, m in metrics.items():
@@ -225,7 +230,9 @@ def summary_dict(result):
             {"identification": {STRUCTURE: {"nrmse_one_step_test", "nrmse_k_step_test",
                 "nrmse_free_run_test", ..., "billings": {TEST: {"n_outside", "n_lags",
                 "passed", "verdict", "n_samples"}}, "billings_training": ...,
-                "billings_noisy_test": ..., "nrmse_one_step_noisy_test", ...}},
+                "billings_noisy_test": ..., "nrmse_one_step_noisy_test", ...,
+                "steady_state": {"u_min", "u_max", "n_inputs", "max_abs_error",
+                "n_missing", "wrong_sign", "verdict"}}},
              "closed_loop": {SCENARIO: {CONTROLLER: {"iae", "ise", "tv_u", "max_overshoot",
                 "u_min", "u_max", "failed_steps", "solve_ms_median", "solve_ms_p95",
                 "max_abs_offset_reachable", "iae_reachable", "n_unreachable",
@@ -268,6 +275,8 @@ def summary_dict(result):
                 entry[f"nrmse_{kind}_noisy_test"] = _finite(
                     noisy.statistics("test_noisy", kind).nrmse)
             entry.update(_billings("billings_noisy_test", noisy.correlation["test_noisy"]))
+        if name in result.steady_states:
+            entry["steady_state"] = result.steady_states[name].to_dict()
         ident[name] = entry
     closed = {}
     for name, runs in result.closed_loop.items():

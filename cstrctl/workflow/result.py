@@ -39,6 +39,11 @@ class RunResult:
     identification_noisy : dict
         ``{structure: ValidationResult}`` on the noisy test record (record
         ``"test_noisy"``); empty without one.
+    steady_states : dict
+        ``{structure: SteadyStateCheck}``: each model's steady states against the plant's
+        on the inputs of the control region (:func:`cstrctl.validation.check_steady_states`,
+        :func:`cstrctl.workflow.stages.operating_inputs`); empty when no setpoint is
+        reachable.
     sweep : cstrctl.narx.SweepResult or None
         The hidden-size sweep.
     closed_loop : dict
@@ -60,6 +65,7 @@ class RunResult:
     models: dict = field(default_factory=dict)
     identification: dict = field(default_factory=dict)
     identification_noisy: dict = field(default_factory=dict)
+    steady_states: dict = field(default_factory=dict)
     sweep: object = None
     closed_loop: dict = field(default_factory=dict)
 

@@ -35,7 +35,7 @@ from cstrctl.data import concatenate_records, generate_identification_data
 from cstrctl.narx import SweepResult, hidden_size_sweep
 from cstrctl.plant import CSTR, SteadyStateMap
 from cstrctl.simulation import run_closed_loop, scenario
-from cstrctl.validation import validate_model
+from cstrctl.validation import check_steady_states, validate_model
 from cstrctl.workflow.settings import NOISY_TEST_STREAM
 
 __all__ = ["N_WORKERS", "STAGES", "control_records", "fit_model", "make_controllers",
@@ -446,13 +446,14 @@ def stage_validation(result, progress):
 
     Each model is validated on its own training and validation blocks and on the common
     test record (resampled to the model's sample time when it is coarser), then, apart,
-    on the noisy copy of the test record.
+    on the noisy copy of the test record; then its steady states against the plant's on
+    the inputs of the control region (:func:`operating_inputs`).
 
     Parameters
     ----------
     result : RunResult
-        Filled in: ``identification`` and ``identification_noisy`` (empty without a
-        noisy record).
+        Filled in: ``identification``, ``identification_noisy`` (empty without a
+        noisy record) and ``steady_states``.
     progress : object
         The run's progress bar.
     """
@@ -469,7 +470,44 @@ def stage_validation(result, progress):
         for name, model in result.models.items():
             result.identification_noisy[name] = validate_model(
                 model, {"test_noisy": result.test_noisy}, **kwargs)
+    plant = CSTR(result.config.plant)
+    grid = operating_inputs(result.config, plant)
+    if grid is not None:
+        result.steady_states = {name: check_steady_states(model, plant, grid)
+                                for name, model in result.models.items()}
     progress.advance()
+
+
+#: Inputs of the steady-state check (:func:`operating_inputs`).
+N_STEADY_STATE_INPUTS = 41
+
+
+def operating_inputs(config, plant):
+    """The inputs of the steady-state check: where the plant rests at or above the lowest
+    setpoint of the run's scenarios (the control region, both branches of the map).
+
+    Parameters
+    ----------
+    config : RunConfig
+    plant : CSTR
+        The run's plant.
+
+    Returns
+    -------
+    ndarray, shape (N_STEADY_STATE_INPUTS,) or None
+        Evenly spaced inputs from the smallest to the largest input whose steady state is
+        the lowest setpoint (the input bound when the map does not come down to it
+        again); None when no setpoint is reachable.
+    """
+    setpoints = [float(np.min(sc.reference_signal()))
+                 for sc in make_scenarios(config, plant).values()]
+    if not setpoints:
+        return None
+    inputs = plant.inputs_for_concentration(min(setpoints))
+    if not inputs:
+        return None
+    high = inputs[-1] if len(inputs) > 1 else plant.params.u_max
+    return np.linspace(inputs[0], high, N_STEADY_STATE_INPUTS)
 
 
 def stage_closed_loop(result, progress):
