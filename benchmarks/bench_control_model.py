@@ -10,7 +10,9 @@ the run's NNMPC on ``steps`` and ``matlab-demo`` (IAE, gap to the ideal NMPC of 
 setting), once per output estimate of ``--bias-corrections``
 (:attr:`cstrctl.controllers.NNMPCConfig.bias_correction`; the run's default unless
 told), each model fitted once for all of them (issue 10 item 2, issue 14 item 5: how much
-of the gap is the estimate's). ``--scenarios`` adds ``near-peak`` or ``disturbance`` (its
+of the gap is the estimate's), and its steady-state check on the run's inputs
+(:func:`cstrctl.validation.check_steady_states`: pass, or where the slope of its map has
+the wrong sign). ``--scenarios`` adds ``near-peak`` or ``disturbance`` (its
 measurement noise, std 0.02 mol/l, is the preset's) and ``--tv`` prints TV(u) too.
 Recipes: ``control`` = the workflow's ``[models.control]`` (:data:`cstrctl.narx.CONTROL_PARAMS`,
 the tank-filter input memory :data:`cstrctl.narx.TANK_PARAMS`), ``blocks`` =
@@ -43,8 +45,15 @@ from cstrctl._constants import SCENARIOS as ALL_SCENARIOS
 from cstrctl.controllers import NNMPCConfig
 from cstrctl.narx import BLOCK_PARAMS, FILTER_PARAMS, FOCUS_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
+from cstrctl.validation import check_steady_states
 from cstrctl.workflow import RunConfig
-from cstrctl.workflow.stages import control_records, make_controllers, make_record, make_scenarios
+from cstrctl.workflow.stages import (
+    control_records,
+    make_controllers,
+    make_record,
+    make_scenarios,
+    operating_inputs,
+)
 
 SCENARIOS = ("steps", "matlab-demo")
 
@@ -81,6 +90,10 @@ def run_row(config, recipe, plant, ideal, overrides=None, estimates=(DEFAULT_EST
     row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu}
     s = model.score_record(np.ravel(test.u), np.ravel(test.y), k=7)
     row.update(free=s["free_run"], k7=s["k_step"], ratio=s["k_step"] / s["persistence_k_step"])
+    check = check_steady_states(model, plant, operating_inputs(config, plant))
+    row["steady"] = "pass" if check.verdict == "passed" else "FAIL " + " ".join(
+        f"{a:.2f}-{b:.2f}" for a, b in check.wrong_sign) + (
+        f" {check.missing.size} unstable" if check.missing.size else "")
     scenarios = make_scenarios(config.replace(scenarios={"names": list(names)}), plant)
     for estimate in estimates:
         # the estimate goes through the run's [nnmpc] section, as a TOML file would set it
@@ -119,7 +132,8 @@ def main(argv=None):
     plant = CSTR()
     tv_head = ", TV" if args.tv else ""
     print("recipe   setting  seed  estimate  fit s (cpu)  free-run  7-step (/pers)   "
-          + "   ".join(f"{n} IAE (gap %{tv_head})" for n in names), flush=True)
+          + "   ".join(f"{n} IAE (gap %{tv_head})" for n in names)
+          + "   steady states (wrong slope on w1)", flush=True)
     for setting in args.settings:
         base = RunConfig() if setting == "default" else RunConfig().quick()
         scenarios = make_scenarios(base.replace(scenarios={"names": list(names)}), plant)
@@ -145,7 +159,7 @@ def main(argv=None):
                         + (f", fail {e[n][2]})" if e[n][2] else ")") for n in names)
                     print(f"{recipe:8} {setting:8} {seed:4d}  {estimate:8}  {r['fit_s']:5.1f}"
                           f" ({r['fit_cpu']:4.0f})  {r['free']:8.4f}  {r['k7']:.4f}"
-                          f" ({r['ratio']:.3f})   {cl}", flush=True)
+                          f" ({r['ratio']:.3f})   {cl}   {r['steady']}", flush=True)
 
 
 if __name__ == "__main__":
