@@ -22,29 +22,30 @@ from cstrctl.plant import OUTFLOW_COEFF
 __all__ = ["rk4_horizon", "rk4_sample"]
 
 
-def _rhs(h, c, w, Cb1, Cb2, k1, k2, w2, h_min):
+def _rhs(h, c, w, Cb1, Cb2, k1, k2, w2, h_min, outflow):
     """The plant's ``(dh/dt, dCb/dt)`` at ``(h, c)`` with the input ``w`` (floats)."""
     hh = h if h > h_min else h_min
-    return (w + w2 - OUTFLOW_COEFF * math.sqrt(hh),
+    # ** 2, not a product: the same rounding as the plant's numpy right-hand side
+    return (w + w2 - outflow * math.sqrt(hh),
             ((Cb1 - c) * w + (Cb2 - c) * w2) / hh - k1 * c / (1 + k2 * c) ** 2)
 
 
-def _rk4_sample_loops(h, c, w, dt, substeps, Cb1, Cb2, k1, k2, w2, h_min):
+def _rk4_sample_loops(h, c, w, dt, substeps, Cb1, Cb2, k1, k2, w2, h_min, outflow):
     """The state ``(h, Cb)`` one sample `dt` on, ``substeps`` RK4 steps (floats)."""
     step = dt / substeps
     half = 0.5 * step
     sixth = step / 6.0
     for _ in range(substeps):
-        f1h, f1c = _rhs(h, c, w, Cb1, Cb2, k1, k2, w2, h_min)
-        f2h, f2c = _rhs(h + half * f1h, c + half * f1c, w, Cb1, Cb2, k1, k2, w2, h_min)
-        f3h, f3c = _rhs(h + half * f2h, c + half * f2c, w, Cb1, Cb2, k1, k2, w2, h_min)
-        f4h, f4c = _rhs(h + step * f3h, c + step * f3c, w, Cb1, Cb2, k1, k2, w2, h_min)
+        f1h, f1c = _rhs(h, c, w, Cb1, Cb2, k1, k2, w2, h_min, outflow)
+        f2h, f2c = _rhs(h + half * f1h, c + half * f1c, w, Cb1, Cb2, k1, k2, w2, h_min, outflow)
+        f3h, f3c = _rhs(h + half * f2h, c + half * f2c, w, Cb1, Cb2, k1, k2, w2, h_min, outflow)
+        f4h, f4c = _rhs(h + step * f3h, c + step * f3c, w, Cb1, Cb2, k1, k2, w2, h_min, outflow)
         h = h + sixth * (f1h + 2.0 * f2h + 2.0 * f3h + f4h)
         c = c + sixth * (f1c + 2.0 * f2c + 2.0 * f3c + f4c)
     return h, c
 
 
-def _stage(h, c, w, q0, q1, q2, q3, q4, q5, Cb1, Cb2, k1, k2, w2, h_min):
+def _stage(h, c, w, q0, q1, q2, q3, q4, q5, Cb1, Cb2, k1, k2, w2, h_min, outflow):
     """One RK4 stage: the rhs at ``(h, c)`` and the tangent's derivative ``J q + [0 | B]``.
 
     The tangent ``q = (dh/dh0, dh/dc0, dh/du, dc/dh0, dc/dc0, dc/du)``; returns
@@ -55,9 +56,9 @@ def _stage(h, c, w, q0, q1, q2, q3, q4, q5, Cb1, Cb2, k1, k2, w2, h_min):
     rh = math.sqrt(hh)
     den = 1.0 + k2 * c
     inflow = (Cb1 - c) * w + (Cb2 - c) * w2
-    dh = w + w2 - OUTFLOW_COEFF * rh
+    dh = w + w2 - outflow * rh
     dc = inflow / hh - k1 * c / (den * den)
-    a00 = -0.5 * OUTFLOW_COEFF / rh if active else 0.0
+    a00 = -0.5 * outflow / rh if active else 0.0
     a10 = -inflow / (hh * hh) if active else 0.0
     a11 = -(w + w2) / hh - k1 * (1.0 - k2 * c) / (den * den * den)
     b1 = (Cb1 - c) / hh
@@ -65,7 +66,7 @@ def _stage(h, c, w, q0, q1, q2, q3, q4, q5, Cb1, Cb2, k1, k2, w2, h_min):
             a10 * q1 + a11 * q4, a10 * q2 + a11 * q5 + b1)
 
 
-def _rk4_horizon_loops(h, c, u, dt, substeps, Cb1, Cb2, k1, k2, w2, h_min, y, dy):
+def _rk4_horizon_loops(h, c, u, dt, substeps, Cb1, Cb2, k1, k2, w2, h_min, outflow, y, dy):
     """Fill ``y[m] = Cb(k+1+m)`` and ``dy[m, j] = d y[m] / d u[j]`` (floats and arrays).
 
     The derivative is that of the discrete RK4 map: the variational equations integrated
@@ -83,17 +84,17 @@ def _rk4_horizon_loops(h, c, u, dt, substeps, Cb1, Cb2, k1, k2, w2, h_min, y, dy
         p00, p01, g0, p10, p11, g1 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0
         for _ in range(substeps):
             f1h, f1c, a0, a1, a2, a3, a4, a5 = _stage(
-                h, c, w, p00, p01, g0, p10, p11, g1, Cb1, Cb2, k1, k2, w2, h_min)
+                h, c, w, p00, p01, g0, p10, p11, g1, Cb1, Cb2, k1, k2, w2, h_min, outflow)
             f2h, f2c, b0, b1, b2, b3, b4, b5 = _stage(
                 h + s * f1h, c + s * f1c, w, p00 + s * a0, p01 + s * a1, g0 + s * a2,
-                p10 + s * a3, p11 + s * a4, g1 + s * a5, Cb1, Cb2, k1, k2, w2, h_min)
+                p10 + s * a3, p11 + s * a4, g1 + s * a5, Cb1, Cb2, k1, k2, w2, h_min, outflow)
             f3h, f3c, c0, c1, c2, c3, c4, c5 = _stage(
                 h + s * f2h, c + s * f2c, w, p00 + s * b0, p01 + s * b1, g0 + s * b2,
-                p10 + s * b3, p11 + s * b4, g1 + s * b5, Cb1, Cb2, k1, k2, w2, h_min)
+                p10 + s * b3, p11 + s * b4, g1 + s * b5, Cb1, Cb2, k1, k2, w2, h_min, outflow)
             f4h, f4c, d0, d1, d2, d3, d4, d5 = _stage(
                 h + step * f3h, c + step * f3c, w, p00 + step * c0, p01 + step * c1,
                 g0 + step * c2, p10 + step * c3, p11 + step * c4, g1 + step * c5,
-                Cb1, Cb2, k1, k2, w2, h_min)
+                Cb1, Cb2, k1, k2, w2, h_min, outflow)
             h = h + w6 * (f1h + 2.0 * f2h + 2.0 * f3h + f4h)
             c = c + w6 * (f1c + 2.0 * f2c + 2.0 * f3c + f4c)
             p00 += w6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
@@ -114,8 +115,10 @@ def _rk4_horizon_loops(h, c, u, dt, substeps, Cb1, Cb2, k1, k2, w2, h_min, y, dy
 
 
 def _constants(plant):
+    """The plant's parameters as the kernels take them (passed, not read as globals: numba
+    would freeze a global into its cached machine code)."""
     p = plant.params
-    return p.Cb1, p.Cb2, p.k1, p.k2, p.w2, p.h_min
+    return p.Cb1, p.Cb2, p.k1, p.k2, p.w2, p.h_min, OUTFLOW_COEFF
 
 
 def rk4_horizon(plant, x0, u, dt, substeps):

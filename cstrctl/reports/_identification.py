@@ -285,11 +285,10 @@ def _steady_state_text(check):
     """What the NNMPC's model does on held inputs, and what that means for control."""
     text = (f"On inputs held from {check.u[0]:.2f} to {check.u[-1]:.2f} l/s (where the plant "
             "rests at or above the lowest setpoint) ")
-    if np.isfinite(check.max_error):
-        text += (f"the model comes to rest within {check.max_error:.2g} mol/l of the "
-                 "plant's steady state")
-    problems = check.problems()
-    text += ("; but " + "; ".join(problems) if problems else "") + ". "
+    parts = [f"the model comes to rest within {check.max_error:.2g} mol/l of the plant's "
+             "steady state"] if np.isfinite(check.max_error) else []
+    parts += [f"the model: {problem}" for problem in check.problems()]
+    text += "; ".join(parts) + ". "
     return text + ("The NNMPC reads this map where it holds the plant at rest: its estimate "
                    "starts the model at rest on it and its peak guard limits the setpoint to "
                    "its maximum. Its predictions over the horizon rest on the model's "

@@ -24,7 +24,8 @@ The parts, in the order they import each other:
   :func:`correlation_min_samples`;
 * ``statistics`` -- :class:`FitStatistics` and :func:`fit_statistics`;
 * ``model`` -- :class:`Prediction`, :class:`ValidationResult` and :func:`validate_model`;
-* ``steady_state`` -- :class:`SteadyStateCheck` and :func:`check_steady_states`, the
+* ``steady_state`` -- :class:`SteadyStateCheck`, :func:`check_steady_states` and
+  :func:`control_region_inputs`, the
   model's steady states against the plant's on held inputs (the static map a controller
   leans on; a model can free-run well on a record and rest at the wrong output).
 
@@ -46,7 +47,11 @@ from cstrctl.validation.model import (
     validate_model,
 )
 from cstrctl.validation.statistics import FitStatistics, fit_statistics
-from cstrctl.validation.steady_state import SteadyStateCheck, check_steady_states
+from cstrctl.validation.steady_state import (
+    SteadyStateCheck,
+    check_steady_states,
+    control_region_inputs,
+)
 from cstrctl.validation.verdict import (
     VERDICTS,
     CorrelationTest,
@@ -64,6 +69,7 @@ __all__ = [
     "SteadyStateCheck",
     "ValidationResult",
     "check_steady_states",
+    "control_region_inputs",
     "correlation",
     "correlation_min_samples",
     "correlation_tests",

@@ -3,12 +3,12 @@
 A model can free-run well on a test record and still come to rest at the wrong output on
 an input held for long: the records' holds end before the model's errors in the slow
 part of its dynamics show. A predictive controller that holds a setpoint relies on that
-static map (its offset-free estimate absorbs an error in the level of the map, not one
-in the sign of its slope: with the gain's sign wrong, the controller moves the input the
-wrong way). :func:`check_steady_states` compares, on a grid of constant inputs, the
-model's stable steady state (:func:`cstrctl.narx._steady.model_steady_state_map`, Newton
-from the plant's steady state) with the plant's upper-branch steady state, as a
-steady-state experiment on the plant would give them.
+static map. :func:`check_steady_states` holds each input of a grid as a steady-state
+experiment on the plant would: the model, started at the plant's steady state there, runs
+free on the held input, is polished to its fixed point by Newton, and the point counts as
+a rest only if it is stable (the roots of the linearised output recursion inside the unit
+circle); it is compared with the plant's upper-branch steady state.
+:func:`control_region_inputs` gives the grid a run checks.
 """
 
 from __future__ import annotations
@@ -19,13 +19,18 @@ import numpy as np
 
 from cstrctl._validate import as_float_array
 
-__all__ = ["GAIN_FLOOR", "SteadyStateCheck", "check_steady_states"]
+__all__ = ["GAIN_FLOOR", "HOLD_SAMPLES", "SteadyStateCheck", "check_steady_states",
+           "control_region_inputs"]
 
-#: Share of the plant's steepest slope on the grid below which an interval's gain sign is
-#: not judged (near the peak the plant's gain passes through zero, and a model whose peak
-#: lies a grid step away has the other sign there without being wrong in any way that
-#: matters).
+#: Share of the steepest slope of the plant's map on the same branch (rising or falling)
+#: below which an interval's gain sign is not judged: around the peak the plant's gain
+#: passes through zero, and a model whose peak lies a grid step away has the other sign
+#: there without being wrong in any way that matters.
 GAIN_FLOOR = 0.1
+
+#: Samples (at the model's sample time) each input is held in free run before Newton
+#: polishes the model's output to its fixed point.
+HOLD_SAMPLES = 500
 
 
 @dataclass(frozen=True)
@@ -67,11 +72,14 @@ class SteadyStateCheck:
     def wrong_sign(self):
         """``(u_a, u_b)`` ranges of adjoining grid intervals over which the slope of the
         model's map has the other sign than the plant's (intervals where the plant's slope
-        is below :data:`GAIN_FLOOR` of its steepest on the grid are not judged)."""
+        is below :data:`GAIN_FLOOR` of its steepest on the same branch are not judged)."""
         du = np.diff(self.u)
         plant_slope = np.diff(self.plant) / du
         model_slope = np.diff(self.model) / du
-        judged = np.abs(plant_slope) >= GAIN_FLOOR * np.max(np.abs(plant_slope), initial=0.0)
+        judged = np.zeros(plant_slope.size, dtype=bool)
+        for branch in (plant_slope > 0, plant_slope < 0):   # the floor per branch
+            steepest = np.max(np.abs(plant_slope[branch]), initial=0.0)
+            judged |= branch & (np.abs(plant_slope) >= GAIN_FLOOR * steepest)
         bad = judged & np.isfinite(model_slope) & (np.sign(model_slope) != np.sign(plant_slope))
         ranges = []
         for i in np.flatnonzero(bad):
@@ -122,7 +130,8 @@ def check_steady_states(model, plant, u_grid):
     Parameters
     ----------
     model : NARXModel or compatible
-        A model with ``predict_horizon`` and the lags of the NNMPC contract.
+        A model with the validation's contract (``max_lag_``, ``simulate``) and the
+        NNMPC's (``n_output_lags``, ``predict_horizon``).
     plant : CSTR
         The plant (its upper-branch steady state at each input).
     u_grid : array_like, shape (n,)
@@ -131,6 +140,9 @@ def check_steady_states(model, plant, u_grid):
     Returns
     -------
     SteadyStateCheck
+        NaN for the model at an input where its held free run, from the plant's steady
+        state there, does not end near a stable fixed point (it diverges, oscillates or
+        limit-cycles).
 
     Raises
     ------
@@ -141,24 +153,104 @@ def check_steady_states(model, plant, u_grid):
     --------
     >>> from cstrctl import CSTR
     >>> class Exact:  # a model that rests where the plant does: y(k+1) = Cb_ss(u)
-    ...     n_output_lags, n_input_lags, input_delay = 1, 1, 0
+    ...     n_output_lags, n_input_lags, input_delay, max_lag_ = 1, 1, 0, 1
     ...     def predict_horizon(self, y_past, u_past, u_future):
     ...         y = [CSTR().steady_states(u)[0].Cb for u in u_future]
     ...         return np.array(y), np.zeros((len(y), len(y)))
+    ...     def simulate(self, u, y_init):
+    ...         return np.r_[y_init, [CSTR().steady_states(w)[0].Cb for w in u[1:]]]
     >>> check = check_steady_states(Exact(), CSTR(), np.linspace(0.5, 3.0, 6))
     >>> check.verdict, round(check.max_error, 9)
     ('passed', 0.0)
     """
-    # here, not at the top: cstrctl.narx imports scikit-learn, which the validation
-    # package does not need to be imported
-    from cstrctl.narx._steady import model_steady_state_map
-
     u = as_float_array("u_grid", u_grid, shape=(None,))
     if u.size < 2 or np.any(np.diff(u) <= 0):
         raise ValueError(f"`u_grid` must hold at least two increasing inputs; got {u}.")
     plant_ss = np.array([plant.steady_states(float(w))[0].Cb for w in u])
-    # each input solved from the plant's own steady state there: where the model rests
-    # when the plant it predicts is at rest (no continuation across a hole in its map)
-    model_ss = np.array([model_steady_state_map(model, u[i:i + 1], plant_ss[i])[0]
-                         for i in range(u.size)])
+    model_ss = np.array([_rest(model, float(w), float(y)) for w, y in zip(u, plant_ss,
+                                                                           strict=True)])
     return SteadyStateCheck(u=u, plant=plant_ss, model=model_ss)
+
+
+def control_region_inputs(plant, lowest, n_inputs=41):
+    """Evenly spaced inputs over which the plant rests at or above `lowest` (both branches).
+
+    Parameters
+    ----------
+    plant : CSTR
+        The plant.
+    lowest : float
+        The lowest output of the region (mol/l), e.g. the lowest setpoint.
+    n_inputs : int, default=41
+        Inputs of the grid.
+
+    Returns
+    -------
+    ndarray, shape (n_inputs,) or None
+        From the input where the rising branch reaches `lowest` (or ``u_min``) to the one
+        where the falling branch comes down to it (or ``u_max``); None when the plant
+        rests below `lowest` at every input within its bounds.
+    """
+    p = plant.params
+    peak = plant.peak().w1
+    top = min(max(peak, p.u_min), p.u_max)   # the highest steady state within the bounds
+    if plant.steady_states(top)[0].Cb < lowest:
+        return None
+    crossings = plant.inputs_for_concentration(lowest)
+    low = max([w for w in crossings if w <= top], default=p.u_min)
+    high = min([w for w in crossings if w >= top], default=p.u_max)
+    return np.linspace(low, high, n_inputs)
+
+
+def _rest(model, u, y_start):
+    """Where `model` rests on the held input `u`, started at the output `y_start`, or NaN.
+
+    A free run of :data:`HOLD_SAMPLES` samples, then Newton on ``f(y, ..., y; u) = y``
+    from its last output, kept if that fixed point is stable.
+    """
+    m = int(model.max_lag_)
+    with np.errstate(all="ignore"):
+        run = np.asarray(model.simulate(np.full(m + HOLD_SAMPLES, u), np.full(m, y_start)))
+    if not np.isfinite(run[-1]):
+        return float("nan")
+    y = _fixed_point(model, u, float(run[-1]))
+    return y if np.isfinite(y) and _stable(model, u, y) else float("nan")
+
+
+def _one_step(model, y_past, u):
+    nh = int(getattr(model, "n_input_history_", model.n_input_lags + model.input_delay))
+    yhat, _ = model.predict_horizon(np.asarray(y_past, dtype=float), np.full(nh, u),
+                                    np.array([u]))
+    return float(yhat[0])
+
+
+def _fixed_point(model, u, y, *, max_iter=60, tol=1e-9):
+    """Newton on ``g(y) = f(y, ..., y; u) - y`` from `y` (NaN if it does not converge)."""
+    na = int(model.n_output_lags)
+    for _ in range(max_iter):
+        g = _one_step(model, np.full(na, y), u) - y
+        h = 1e-6 * max(1.0, abs(y))
+        slope = (_one_step(model, np.full(na, y + h), u) - (y + h) - g) / h
+        if not (np.isfinite(g) and np.isfinite(slope)) or slope == 0.0:
+            return float("nan")
+        step = float(np.clip(-g / slope, -2.0, 2.0))
+        y += step
+        if abs(step) < tol:
+            return y
+    return float("nan")
+
+
+def _stable(model, u, y):
+    """Whether the fixed point `y` is stable: the roots of ``z**na - sum_i a_i z**(na-i)``,
+    ``a_i`` the partial derivative of the one-step map by the output ``i`` samples back,
+    inside the unit circle."""
+    na = int(model.n_output_lags)
+    h = 1e-6 * max(1.0, abs(y))
+    base = _one_step(model, np.full(na, y), u)
+    partials = []
+    for i in range(1, na + 1):   # y_past holds the most recent output last
+        past = np.full(na, y)
+        past[-i] += h
+        partials.append((_one_step(model, past, u) - base) / h)
+    roots = np.roots([1.0, *(-a for a in partials)])
+    return bool(np.all(np.isfinite(partials)) and np.max(np.abs(roots)) < 1.0)

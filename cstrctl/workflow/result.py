@@ -42,8 +42,8 @@ class RunResult:
     steady_states : dict
         ``{structure: SteadyStateCheck}``: each model's steady states against the plant's
         on the inputs of the control region (:func:`cstrctl.validation.check_steady_states`,
-        :func:`cstrctl.workflow.stages.operating_inputs`); empty when no setpoint is
-        reachable.
+        :func:`cstrctl.workflow.stages.operating_inputs`); empty when the plant rests
+        below the lowest setpoint at every input.
     sweep : cstrctl.narx.SweepResult or None
         The hidden-size sweep.
     closed_loop : dict

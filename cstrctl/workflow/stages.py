@@ -35,7 +35,7 @@ from cstrctl.data import concatenate_records, generate_identification_data
 from cstrctl.narx import SweepResult, hidden_size_sweep
 from cstrctl.plant import CSTR, SteadyStateMap
 from cstrctl.simulation import run_closed_loop, scenario
-from cstrctl.validation import check_steady_states, validate_model
+from cstrctl.validation import check_steady_states, control_region_inputs, validate_model
 from cstrctl.workflow.settings import NOISY_TEST_STREAM
 
 __all__ = ["N_WORKERS", "STAGES", "control_records", "fit_model", "make_controllers",
@@ -495,19 +495,14 @@ def operating_inputs(config, plant):
     Returns
     -------
     ndarray, shape (N_STEADY_STATE_INPUTS,) or None
-        Evenly spaced inputs from the smallest to the largest input whose steady state is
-        the lowest setpoint (the input bound when the map does not come down to it
-        again); None when no setpoint is reachable.
+        :func:`cstrctl.validation.control_region_inputs` of the lowest setpoint; None
+        without scenarios or when the plant rests below the lowest setpoint everywhere.
     """
     setpoints = [float(np.min(sc.reference_signal()))
                  for sc in make_scenarios(config, plant).values()]
     if not setpoints:
         return None
-    inputs = plant.inputs_for_concentration(min(setpoints))
-    if not inputs:
-        return None
-    high = inputs[-1] if len(inputs) > 1 else plant.params.u_max
-    return np.linspace(inputs[0], high, N_STEADY_STATE_INPUTS)
+    return control_region_inputs(plant, min(setpoints), N_STEADY_STATE_INPUTS)
 
 
 def stage_closed_loop(result, progress):
