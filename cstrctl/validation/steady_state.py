@@ -30,7 +30,7 @@ GAIN_FLOOR = 0.1
 
 #: Samples (at the model's sample time) each input is held in free run before Newton
 #: polishes the model's output to its fixed point.
-HOLD_SAMPLES = 500
+HOLD_SAMPLES = 300
 
 
 @dataclass(frozen=True)

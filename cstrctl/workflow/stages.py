@@ -479,7 +479,7 @@ def stage_validation(result, progress):
 
 
 #: Inputs of the steady-state check (:func:`operating_inputs`).
-N_STEADY_STATE_INPUTS = 41
+N_STEADY_STATE_INPUTS = 21
 
 
 def operating_inputs(config, plant):
