@@ -15,9 +15,9 @@ import pytest
 
 from cstrctl import CSTR
 from cstrctl.controllers import NNMPC, NNMPCConfig
-from cstrctl.controllers._reachable import model_steady_state_map
 from cstrctl.controllers.estimators import bias_estimator, random_walk_gains, trend_gains
 from cstrctl.narx import NARXModel
+from cstrctl.narx._steady import model_steady_state_map
 from cstrctl.simulation import run_closed_loop, scenario
 
 pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")

@@ -24,7 +24,7 @@ import numpy as np
 
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl.controllers._history import push
-from cstrctl.controllers._reachable import model_steady_state_map
+from cstrctl.narx._steady import model_steady_state_map
 
 __all__ = ["MAX_INPUT_OFFSET", "MIN_INPUT_SENSITIVITY", "DisturbanceKalmanFilter",
            "InputDisturbanceFilter", "ModelKalmanFilter", "NoBias", "OneStepBias",
@@ -188,7 +188,7 @@ class _Rest(NamedTuple):
 
 def _rest_output(model, u, y0):
     """The stable steady state of the model on the constant input `u` that Newton reaches
-    from `y0` (:func:`~cstrctl.controllers._reachable.model_steady_state_map`), or None."""
+    from `y0` (:func:`~cstrctl.narx._steady.model_steady_state_map`), or None."""
     y_rest = model_steady_state_map(model, np.array([float(u)]), y0)[0]
     return float(y_rest) if np.isfinite(y_rest) else None
 
@@ -229,28 +229,31 @@ def _rest_start(model, u0, y0):
         return math.nan if y_rest is None else y_rest - y0
 
     def refined(d_a, g_a, d_b, g_b):
-        if g_a == 0.0 or g_b == 0.0:
-            return d_a if g_a == 0.0 else d_b
+        """The crossing between two searched offsets, ``(d, gap(d))``, or None."""
+        if g_b == 0.0:              # g_a is not: the search would have stopped there
+            return d_b, 0.0
         if not g_a * g_b < 0.0:     # same sign, or a NaN: no bracket
             return None
         try:
             d = float(brentq(gap, min(d_a, d_b), max(d_a, d_b), xtol=1e-10))
         except ValueError:          # no stable steady state inside the bracket
             return None
-        return d if abs(gap(d)) <= _REST_TOLERANCE else None
+        g = gap(d)
+        return (d, g) if abs(g) <= _REST_TOLERANCE else None
 
     g0 = gap(0.0)
     y_input = None if math.isnan(g0) else y0 + g0
+    if g0 == 0.0:                   # the model rests at y0 on u0 itself
+        return _Rest(0.0, y0, y_input)
     last = {1: (0.0, g0), -1: (0.0, g0)}
-    for i in range(round(MAX_INPUT_OFFSET / _REST_SEARCH_STEP) + 1):
+    for i in range(1, round(MAX_INPUT_OFFSET / _REST_SEARCH_STEP) + 1):
         for side in (1, -1):
             d = side * i * _REST_SEARCH_STEP
-            g = g0 if i == 0 else gap(d)
-            found = (refined(d, g, d, g) if i == 0
-                     else refined(*last[side], d, g))
+            g = gap(d)
+            found = refined(*last[side], d, g)
             last[side] = (d, g)
             if found is not None:
-                return _Rest(found, y0 + gap(found), y_input)
+                return _Rest(found[0], y0 + found[1], y_input)
     return _Rest(None, None, None)
 
 
@@ -704,12 +707,11 @@ class InputDisturbanceFilter(ModelKalmanFilter):
             would drift.
         """
         rest = _rest_start(self.model, u0, y0)
-        offset = rest.offset if self.retention == 1.0 else None
-        self._start(y0, rest.y_input if offset is None else rest.y_offset)
-        offset = 0.0 if offset is None else offset
-        self.input_offset = offset
+        in_input = rest.offset is not None and self.retention == 1.0
+        self._start(y0, rest.y_offset if in_input else rest.y_input)
+        self.input_offset = rest.offset if in_input else 0.0
         self.sensitivity = None
-        self._offsets = np.full(self.n_input_history, offset)
+        self._offsets = np.full(self.n_input_history, self.input_offset)
 
     def correct(self, y_measured):
         """Correct the newest model output, ``d`` and ``d_u`` with the innovation.

@@ -208,49 +208,32 @@ def _rest(model, u, y_start):
     A free run of :data:`HOLD_SAMPLES` samples, then Newton on ``f(y, ..., y; u) = y``
     from its last output, kept if that fixed point is stable.
     """
+    # here, not at the top: cstrctl.narx imports scikit-learn, which the validation
+    # package does not need to be imported
+    from cstrctl.narx._steady import fixed_point
+
     m = int(model.max_lag_)
     with np.errstate(all="ignore"):
         run = np.asarray(model.simulate(np.full(m + HOLD_SAMPLES, u), np.full(m, y_start)))
     if not np.isfinite(run[-1]):
         return float("nan")
-    y = _fixed_point(model, u, float(run[-1]))
+    y = fixed_point(model, u, float(run[-1]), rel_step=1e-6)
     return y if np.isfinite(y) and _stable(model, u, y) else float("nan")
-
-
-def _one_step(model, y_past, u):
-    nh = int(getattr(model, "n_input_history_", model.n_input_lags + model.input_delay))
-    yhat, _ = model.predict_horizon(np.asarray(y_past, dtype=float), np.full(nh, u),
-                                    np.array([u]))
-    return float(yhat[0])
-
-
-def _fixed_point(model, u, y, *, max_iter=60, tol=1e-9):
-    """Newton on ``g(y) = f(y, ..., y; u) - y`` from `y` (NaN if it does not converge)."""
-    na = int(model.n_output_lags)
-    for _ in range(max_iter):
-        g = _one_step(model, np.full(na, y), u) - y
-        h = 1e-6 * max(1.0, abs(y))
-        slope = (_one_step(model, np.full(na, y + h), u) - (y + h) - g) / h
-        if not (np.isfinite(g) and np.isfinite(slope)) or slope == 0.0:
-            return float("nan")
-        step = float(np.clip(-g / slope, -2.0, 2.0))
-        y += step
-        if abs(step) < tol:
-            return y
-    return float("nan")
 
 
 def _stable(model, u, y):
     """Whether the fixed point `y` is stable: the roots of ``z**na - sum_i a_i z**(na-i)``,
     ``a_i`` the partial derivative of the one-step map by the output ``i`` samples back,
     inside the unit circle."""
+    from cstrctl.narx._steady import one_step
+
     na = int(model.n_output_lags)
     h = 1e-6 * max(1.0, abs(y))
-    base = _one_step(model, np.full(na, y), u)
+    base = one_step(model, np.full(na, y), u)
     partials = []
     for i in range(1, na + 1):   # y_past holds the most recent output last
         past = np.full(na, y)
         past[-i] += h
-        partials.append((_one_step(model, past, u) - base) / h)
+        partials.append((one_step(model, past, u) - base) / h)
     roots = np.roots([1.0, *(-a for a in partials)])
     return bool(np.all(np.isfinite(partials)) and np.max(np.abs(roots)) < 1.0)
