@@ -12,8 +12,11 @@ setting), once per output estimate of ``--bias-corrections``
 told), each model fitted once for all of them (issue 10 item 2, issue 14 item 5: how much
 of the gap is the estimate's), and its steady-state check on the run's inputs
 (:func:`cstrctl.validation.check_steady_states`: pass, or where the slope of its map has
-the wrong sign). ``--scenarios`` adds ``near-peak`` or ``disturbance`` (its
-measurement noise, std 0.02 mol/l, is the preset's) and ``--tv`` prints TV(u) too.
+the wrong sign). Each model is fitted as the run fits its control model: up to ``[models]
+control_fits`` times from the seed up until one passes that check (``--fits 1``: once);
+the ``init`` column is the ``random_state`` kept. ``--scenarios`` adds ``near-peak`` or
+``disturbance`` (its measurement noise, std 0.02 mol/l, is the preset's) and ``--tv``
+prints TV(u) too.
 Recipes: ``control`` = the workflow's ``[models.control]`` (:data:`cstrctl.narx.CONTROL_PARAMS`,
 the tank-filter input memory :data:`cstrctl.narx.TANK_PARAMS`), ``blocks`` =
 :data:`cstrctl.narx.BLOCK_PARAMS` (input block means, the default before the tank),
@@ -42,13 +45,14 @@ from threadpoolctl import threadpool_limits
 from cstrctl import CSTR
 from cstrctl._constants import BIAS_CORRECTIONS
 from cstrctl._constants import SCENARIOS as ALL_SCENARIOS
-from cstrctl.controllers import NNMPCConfig
+from cstrctl.controllers import NNMPCConfig, ReachabilityWarning
 from cstrctl.narx import BLOCK_PARAMS, FILTER_PARAMS, FOCUS_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
 from cstrctl.validation import check_steady_states
 from cstrctl.workflow import RunConfig
 from cstrctl.workflow.stages import (
     control_records,
+    fit_until_at_rest,
     make_controllers,
     make_record,
     make_scenarios,
@@ -83,14 +87,19 @@ def run_row(config, recipe, plant, ideal, overrides=None, estimates=(DEFAULT_EST
     test = make_record(config, "test_data")
     start = time.perf_counter()
     cpu = time.process_time()
-    # one BLAS thread, as the run fits it (the weights follow the round-off of threaded sums)
+    grid = operating_inputs(config, plant)
+    # one BLAS thread, as the run fits it (the weights follow the round-off of threaded
+    # sums), and as many fits as the run tries until one rests where the plant does
     with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")
-        model = NARXModel(**{**recipe_params(config, recipe), **(overrides or {})}).fit(train)
-    row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu}
+        model = fit_until_at_rest(
+            NARXModel(**{**recipe_params(config, recipe), **(overrides or {})}), train,
+            plant, grid, config.models.control_fits)
+    row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu,
+           "random_state": model.random_state}
     s = model.score_record(np.ravel(test.u), np.ravel(test.y), k=7)
     row.update(free=s["free_run"], k7=s["k_step"], ratio=s["k_step"] / s["persistence_k_step"])
-    check = check_steady_states(model, plant, operating_inputs(config, plant))
+    check = check_steady_states(model, plant, grid)
     row["steady"] = "pass" if check.verdict == "passed" else "FAIL " + " ".join(
         f"{a:.2f}-{b:.2f}" for a, b in check.wrong_sign) + (
         f" {check.missing.size} unstable" if check.missing.size else "")
@@ -127,11 +136,16 @@ def main(argv=None):
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS),
                         choices=list(ALL_SCENARIOS))
     parser.add_argument("--tv", action="store_true", help="print TV(u) in each scenario")
+    parser.add_argument("--fits", type=int, default=None,
+                        help="fits of each model at most until its steady states pass "
+                             "(the run's [models] control_fits unless told; 1: once)")
     args = parser.parse_args(argv)
+    # the NNMPC's guard limits matlab-demo's first setpoint every row: the run says so once
+    warnings.simplefilter("ignore", ReachabilityWarning)
     names = tuple(args.scenarios)
     plant = CSTR()
     tv_head = ", TV" if args.tv else ""
-    print("recipe   setting  seed  estimate  fit s (cpu)  free-run  7-step (/pers)   "
+    print("recipe   setting  seed  estimate  init  fit s (cpu)  free-run  7-step (/pers)   "
           + "   ".join(f"{n} IAE (gap %{tv_head})" for n in names)
           + "   steady states (wrong slope on w1)", flush=True)
     for setting in args.settings:
@@ -149,6 +163,8 @@ def main(argv=None):
                 if args.long_hold_samples is not None:
                     long_hold["n_samples"] = args.long_hold_samples
                 config = base.replace(data={"seed": seed}, control_data=long_hold)
+                if args.fits is not None:
+                    config = config.replace(models={"control_fits": args.fits})
                 r = run_row(config, recipe, plant, ideal, args.params, args.bias_corrections,
                             names)
                 for estimate in args.bias_corrections:
@@ -157,7 +173,8 @@ def main(argv=None):
                         f"{e[n][0]:8.3f} ({e[n][1]:+6.2f}"
                         + (f", TV {e[n][3]:.1f}" if args.tv else "")
                         + (f", fail {e[n][2]})" if e[n][2] else ")") for n in names)
-                    print(f"{recipe:8} {setting:8} {seed:4d}  {estimate:8}  {r['fit_s']:5.1f}"
+                    print(f"{recipe:8} {setting:8} {seed:4d}  {estimate:8}  "
+                          f"{r['random_state']!s:>4}  {r['fit_s']:5.1f}"
                           f" ({r['fit_cpu']:4.0f})  {r['free']:8.4f}  {r['k7']:.4f}"
                           f" ({r['ratio']:.3f})   {cl}   {r['steady']}", flush=True)
 

@@ -4,6 +4,7 @@ import json
 import types
 import warnings
 
+import numpy as np
 import pytest
 
 from cstrctl._constants import DEFAULT_METHOD, MODEL_PRESETS
@@ -130,19 +131,22 @@ def test_control_without_a_model_fits_the_runs_control_model(small_model, monkey
     fitted = []
 
     def fit_model(config, name, train):
-        fitted.append((name, config.models.control, train.segment_starts))
+        fitted.append((name, config, train.segment_starts))
         return small_model[0]
 
     monkeypatch.setattr(setup, "make_record", lambda config, name: ("record", name))
     monkeypatch.setattr(setup, "model_records", lambda config, name, data: (
         types.SimpleNamespace(segment_starts=(name, data)), None))
     monkeypatch.setattr(setup, "fit_model", fit_model)
-    assert main(["control", "--scenario", "steps", "--method", "trf"]) == 0
-    (name, params, starts), = fitted
-    assert name == "control" and params == RunConfig().models.control
+    assert main(["control", "--scenario", "steps", "--method", "trf", "--seed", "3"]) == 0
+    # the run's configuration whole: its scenarios decide the region the fit is checked on
+    (name, config, starts), = fitted
+    assert name == "control" and config == RunConfig()
     assert starts == ("control", ("record", "data"))
     captured = capsys.readouterr()
     assert "fitting the run's control model" in captured.err
+    assert main(["bench", "--scenarios", "steps", "--controllers", "nnmpc"]) == 0
+    assert fitted[1][1] == RunConfig()
     assert "controller NNMPC" in captured.out
 
 
@@ -171,6 +175,36 @@ def test_fit_presets_are_the_runs_models(tmp_path, monkeypatch):
               "control", "--hidden", "5", "--seed", "3"])
     assert (received[-1]["hidden_layer_size"], received[-1]["random_state"]) == (5, 3)
     assert received[-1]["input_tanks"] == ((275.0, 0.1),)
+
+
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+def test_fit_with_fits_keeps_the_first_that_rests_where_the_plant_does(tmp_path, monkeypatch,
+                                                                       capsys):
+    from cstrctl.cli._commands import fit as fit_command
+    from cstrctl.data import IdentificationConfig, generate_identification_data
+    from cstrctl.workflow import stages
+
+    data = tmp_path / "d.npz"
+    generate_identification_data(IdentificationConfig(n_samples=300)).save(data)
+    verdicts = iter(["failed", "failed", "passed"])
+    checked = []
+
+    def check(model, plant, grid):
+        checked.append(model.random_state)
+        return types.SimpleNamespace(verdict=next(verdicts), u=np.asarray(grid),
+                                     problems=lambda: [])
+
+    monkeypatch.setattr(stages, "check_steady_states", check)
+    # the command's report of the kept fit
+    monkeypatch.setattr(fit_command, "check_steady_states", lambda model, plant, grid:
+                        types.SimpleNamespace(verdict="passed", u=np.asarray(grid)))
+    out = tmp_path / "m.npz"
+    assert main(["fit", "--data", str(data), "--out", str(out), "--preset", "paper",
+                 "--hidden", "2", "--seed", "5", "--fits", "4"]) == 0
+    assert checked == [5, 6, 7] and NARXModel.load(out).random_state == 7
+    assert "kept the fit from random_state 7 of up to 4" in capsys.readouterr().out
+    assert main(["fit", "--data", str(data), "--out", str(out), "--fits", "0"]) == 2
+    assert "`--fits` must be an integer >= 1" in capsys.readouterr().err
 
 
 def test_method_default_is_the_librarys(capsys):
@@ -240,6 +274,32 @@ def test_the_runs_model_files_reproduce_its_summary(quick_run):
         plant = CSTR(config.plant)
         check = check_steady_states(model, plant, stages.operating_inputs(config, plant))
         assert check.to_dict() == entry["steady_state"]
+        assert entry["random_state"] == model.random_state
+
+
+@pytest.mark.slow
+def test_the_quick_runs_control_model_is_its_first_fit_that_rests_where_the_plant_does(
+        quick_run):
+    from threadpoolctl import threadpool_limits
+
+    from cstrctl import CSTR
+    from cstrctl.validation import check_steady_states
+    from cstrctl.workflow import make_record, stages
+
+    _, summary = _quick_summary(quick_run)
+    entry = summary["identification"]["control"]
+    config = RunConfig().quick()
+    first, kept = config.models.control.params["random_state"], entry["random_state"]
+    assert entry["steady_state"]["verdict"] == "passed"
+    assert first <= kept < first + config.models.control_fits
+    train, _ = stages.control_records(config, make_record(config, "data"))
+    plant = CSTR(config.plant)
+    grid = stages.operating_inputs(config, plant)
+    for seed in range(first, kept):  # each earlier fit, as the run fits it, fails
+        with threadpool_limits(limits=1):
+            model = stages._fit(config.models.control.model().set_params(random_state=seed),
+                                train)
+        assert check_steady_states(model, plant, grid).verdict == "failed", seed
 
 
 @pytest.mark.parametrize("command", ["control", "bench"])

@@ -492,7 +492,7 @@ _CHANGES = {
     "control_data": {**_RECORD_CHANGES, "hold_max": 90.0, "n_samples": 40_000, "seed": 20},
     "validation": {"k": 5, "max_lag": 20, "confidence": 0.9, "alpha": 0.1,
                    "validation_fraction": 0.3, "noise_std": 0.03},
-    "models": {"nnmpc": "paper"},
+    "models": {"nnmpc": "paper", "control_fits": 3},
     "sweep": {"hidden_sizes": [4, 6], "lag_orders": [[3, 3]], "criterion": "val_k_step",
               "k": 5, "random_state": 2},
     "mpc": _MPC_CHANGES,
@@ -604,7 +604,10 @@ class _Recorder:
                                 ("one_step", "k_step", "free_run"), 0.0))
         monkeypatch.setattr(stages, "validate_model", lambda model, records, **kwargs:
                             rec.validations.append((model, records, kwargs)))
-        monkeypatch.setattr(stages, "check_steady_states", lambda model, plant, grid: None)
+        # every model rests where the plant does unless a case says otherwise
+        self.steady_verdict = "passed"
+        monkeypatch.setattr(stages, "check_steady_states", lambda model, plant, grid:
+                            types.SimpleNamespace(verdict=rec.steady_verdict))
         monkeypatch.setattr(stages.SteadyStateMap, "from_plant", classmethod(
             lambda cls, plant, n_points=400: None))
         for name in ("NNMPC", "IdealNMPC", "LinearMPC", "OpenLoop"):
@@ -662,6 +665,11 @@ def _received(path, rec, result):
                     for _, records, _ in rec.validations[:2]]
         got = [kwargs[key] for _, _, kwargs in rec.validations]
         return got + ([row["k"] for row in result.sweep.rows] if key == "k" else [])
+    if section == "models" and key == "control_fits":  # every fit failed the check
+        control = result.models["control"]
+        tried = [m for m in rec.fits if m.input_tanks == control.input_tanks]
+        assert control is tried[0] and [m.random_state for m in tried] == list(range(len(tried)))
+        return [len(tried)]
     if section == "models" and key == "nnmpc":
         model = rec.controllers["NNMPC"][0][0]
         return [name for name, m in result.models.items() if m is model]
@@ -722,6 +730,8 @@ def test_every_parameter_reaches_its_object(path, tmp_path, monkeypatch):
     toml.write_text(_toml(mapping))
     config = load_config(toml)
     rec = _Recorder(monkeypatch)
+    if path == "models.control_fits":
+        rec.steady_verdict = "failed"
     result = workflow.execute(config)
     got = _received(path, rec, result)
     assert got, path

@@ -196,6 +196,11 @@ def _add_fit(subparsers):
     p.add_argument("--early-stopping", action="store_true",
                    help="stop on the last 25%% of the record as a validation block")
     p.add_argument("--seed", type=int, help="random_state of the network (the preset's: 0)")
+    p.add_argument("--fits", type=int, metavar="N",
+                   help="fits at most, from --seed, --seed + 1, ..., until the model's steady "
+                        "states agree with MATLAB's plant's on the control region (the run's "
+                        "[models] control_fits with --preset control, else one fit; 1 for a "
+                        "record of another plant)")
     p.add_argument("--k", type=int, help="k of the k-step error in the summary (7)")
     p.add_argument("--test", nargs="*", default=[], metavar="FILE.npz",
                    help="records to score the model on, besides the training record")

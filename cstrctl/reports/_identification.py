@@ -297,6 +297,22 @@ def _steady_state_text(check):
                    "in the transients.")
 
 
+def _fits_text(model, config, check):
+    """Which of the control model's fits the run kept (``[models] control_fits``)."""
+    n_fits, first = config.models.control_fits, config.models.control.params.get("random_state")
+    if n_fits == 1 or not isinstance(first, int):
+        return ""
+    if model.random_state != first:
+        return (f" The run fitted the model from the initial weights of random_state "
+                f"{first} to {model.random_state} and kept the first fit that rests where "
+                f"the plant does (at most {n_fits} fits, [models] control_fits): the "
+                "earlier ones predicted the records but not the static map.")
+    if check.verdict == "passed":
+        return f" Its first fit (random_state {first}) passed, of at most {n_fits}."
+    return (f" None of its {n_fits} fits (random_state {first} to {first + n_fits - 1}) "
+            "rests where the plant does on every held input; the run keeps the first.")
+
+
 def _paragraph(text, width=112):
     return [*textwrap.wrap(text, width), ""]
 
@@ -322,7 +338,10 @@ def _verdict_lines(result):
             f"{k}-step error is the one it sees; the free-run error says whether the model "
             "could also stand in for the plant in a simulation.")
         if name in result.steady_states:
-            lines += _paragraph(_steady_state_text(result.steady_states[name]))
+            check = result.steady_states[name]
+            lines += _paragraph(_steady_state_text(check)
+                                + (_fits_text(model, config, check) if name == "control"
+                                   else ""))
     sigma = config.validation.noise_std
     lines += ["What the correlation-test verdicts mean for control", ""]
     lines += _paragraph(

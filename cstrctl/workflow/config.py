@@ -119,7 +119,7 @@ SECTIONS = {
                     fixed={"params": "plant"}),
     **{name: _record_section(own) for name, own in _RECORDS.items()},
     "validation": Section(make=ValidationSettings, keys=dataclass_keys(ValidationSettings)),
-    "models": Section(make=Models, keys={"nnmpc": str},
+    "models": Section(make=Models, keys={"nnmpc": str, "control_fits": int},
                       children={name: _narx_section(getattr(_MODELS, name).params)
                                 for name in ("paper", "best", "control")}),
     "sweep": Section(make=SweepSettings, keys=dataclass_keys(SweepSettings, exclude=("model",)),

@@ -258,7 +258,11 @@ def summary_dict(result):
     """
     ident = {}
     for name, val in result.identification.items():
-        entry = {"structure": _structure(result.models[name])}
+        model = result.models[name]
+        entry = {"structure": _structure(model),
+                 # the seed of the weights kept (the control model: the fit kept)
+                 "random_state": model.random_state
+                 if isinstance(model.random_state, int) else None}
         for part, record in (("train", "training"), ("validation", "validation"),
                              ("test", "test")):
             for kind in ("one_step", "k_step", "free_run"):

@@ -46,6 +46,9 @@ SWEEP_MODEL_PARAMS = types.MappingProxyType(
 #: scenario (streams 0 and 1 of its seed) draws from.
 NOISY_TEST_STREAM = 101
 
+#: Most fits of the control model (``[models] control_fits``).
+MAX_CONTROL_FITS = 20
+
 #: Mismatch cases of the default run (factors on the SIMULATED plant, docs/design.md
 #: section 3), each as sorted ``((name, factor), ...)`` pairs.
 DEFAULT_MISMATCH = ((("k1", 1.1),), (("Cb1", 0.9),))
@@ -154,16 +157,28 @@ class Models:
         The best recipe, trained on the best recipe's record.
     control : NARXParams, default=cstrctl.narx.CONTROL_PARAMS, random_state=0
         The NNMPC's model, trained on the training and the long-hold records.
+    control_fits : int, default=4
+        Fits of the control model at most, from the initial weights of ``random_state``,
+        ``random_state + 1``, ...: the first whose steady states agree with the plant's
+        on the control region (:func:`cstrctl.validation.check_steady_states`) is kept,
+        else the first fit. Why: a fit that predicts the test record well can still rest
+        where the plant does not, or with the wrong sign of the gain, on inputs its
+        records hold too briefly to show it; the NNMPC's estimate and peak guard read
+        that map. Over data seeds 0-4 in the default and ``--quick`` settings, 5 of the 10
+        first fits fail the check and 1 of 10 after 4 fits (docs/design.md section 8).
+        1 fits once, unchecked.
     """
 
     nnmpc: str = "control"
     paper: NARXParams = field(default_factory=lambda: _preset(PAPER_PARAMS))
     best: NARXParams = field(default_factory=lambda: _preset(BEST_PARAMS))
     control: NARXParams = field(default_factory=lambda: _preset(CONTROL_PARAMS))
+    control_fits: int = 4
 
     def __post_init__(self):
         if self.nnmpc not in MODEL_PRESETS:
             raise ValueError(f"`nnmpc` must be one of {MODEL_PRESETS}; got {self.nnmpc!r}.")
+        check_int("control_fits", self.control_fits, minimum=1, maximum=MAX_CONTROL_FITS)
         for name in MODEL_PRESETS:
             if not isinstance(getattr(self, name), NARXParams):
                 raise TypeError(f"`{name}` must be a NARXParams; got "

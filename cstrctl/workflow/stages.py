@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import numbers
 import os
 import time
 import typing
 import warnings
 
 import numpy as np
+import sklearn.base
 from sklearn.exceptions import ConvergenceWarning
 from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
@@ -38,8 +40,9 @@ from cstrctl.simulation import run_closed_loop, scenario
 from cstrctl.validation import check_steady_states, control_region_inputs, validate_model
 from cstrctl.workflow.settings import NOISY_TEST_STREAM
 
-__all__ = ["N_WORKERS", "STAGES", "control_records", "fit_model", "make_controllers",
-           "make_record", "make_scenarios", "model_records", "noisy_test_record", "run_sweep",
+__all__ = ["N_WORKERS", "STAGES", "control_records", "fit_model", "fit_until_at_rest",
+           "make_controllers", "make_record", "make_scenarios", "model_records",
+           "noisy_test_record", "run_sweep",
            "stage_closed_loop", "stage_data", "stage_identification", "stage_validation"]
 
 #: The stages of a run, in order (the report is written after them).
@@ -141,10 +144,7 @@ def control_records(config, data):
     validation : IODataset
         Another long-hold record, a fifth as long, with the next seed.
     """
-    return _control_records(config.control_data, data)
-
-
-def _control_records(long_hold, data):
+    long_hold = config.control_data
     train = [data, generate_identification_data(long_hold)]
     validation = generate_identification_data(dataclasses.replace(
         long_hold, n_samples=long_hold.n_samples // 5, seed=long_hold.seed + 1))
@@ -190,8 +190,58 @@ def fit_model(config, name, train):
     Returns
     -------
     NARXModel
+        The control model: the first of up to ``config.models.control_fits`` fits whose
+        steady states agree with the plant's on the control region
+        (:func:`fit_until_at_rest` on :func:`operating_inputs`), else the first fit.
     """
-    return _quiet(getattr(config.models, name).model().fit, train)
+    spec = getattr(config.models, name)
+    if name != "control" or config.models.control_fits == 1:
+        return _fit(spec.model(), train)
+    plant = CSTR(config.plant)
+    grid = operating_inputs(config, plant)
+    if grid is None:  # no scenarios: no control region to check
+        return _fit(spec.model(), train)
+    return fit_until_at_rest(spec.model(), train, plant, grid, config.models.control_fits)
+
+
+def fit_until_at_rest(model, train, plant, u_grid, n_fits):
+    """`model` fitted from the initial weights of ``random_state``, ``random_state + 1``,
+    ... until one fit's steady states agree with the plant's.
+
+    Parameters
+    ----------
+    model : NARXModel
+        Unfitted; an int ``random_state`` seeds the first fit (None: every fit draws
+        afresh).
+    train : IODataset
+        Training record.
+    plant : CSTR
+        The plant whose steady states the model's must match.
+    u_grid : array_like
+        Inputs held (:func:`cstrctl.validation.check_steady_states`).
+    n_fits : int
+        Fits at most (>= 1).
+
+    Returns
+    -------
+    NARXModel
+        The first fit whose check passes, else the first fit (its check's failure is
+        the run's to report). Its ``random_state`` says which initialisation it is.
+    """
+    seed = model.random_state
+    first = None
+    for i in range(n_fits):
+        trial = sklearn.base.clone(model)
+        if isinstance(seed, numbers.Integral):
+            trial.set_params(random_state=int(seed) + i)
+        fitted = _fit(trial, train)
+        passed = check_steady_states(fitted, plant, u_grid).verdict == "passed"
+        _log.debug("control model fit %d of %d (random_state %s): steady states %s",
+                   i + 1, n_fits, fitted.random_state, "pass" if passed else "fail")
+        if passed:
+            return fitted
+        first = fitted if first is None else first
+    return first
 
 
 def run_sweep(config, train, validation):
@@ -378,7 +428,7 @@ def stage_identification(result, progress):
     sweep = _sweep_tasks(c, result.train, result.validation)
     tasks = [(_fit, (c.models.paper.model(), result.train)), *sweep,
              (_fit_best, (c.models.best.model(), c.best_data, fraction)),
-             (_fit_control, (c.models.control.model(), c.control_data, result.data))]
+             (_fit_control, (c, result.data))]
     # on workers the two long fits go first, then the sweep's largest networks
     n = len(sweep)
     first = [n + 2, n + 1, *sorted(range(1, n + 1), key=lambda i: -tasks[i].args.hidden), 0]
@@ -404,10 +454,11 @@ def _fit_best(model, record, fraction):
     return train, validation, _fit(model, train)
 
 
-def _fit_control(model, long_hold, data):
-    """The control model's records (:func:`control_records`) and `model` fitted to them."""
-    train, validation = _control_records(long_hold, data)
-    return train, validation, _fit(model, train)
+def _fit_control(config, data):
+    """The control model's records (:func:`control_records`) and the model fitted to them
+    (:func:`fit_model`)."""
+    train, validation = control_records(config, data)
+    return train, validation, fit_model(config, "control", train)
 
 
 def _map(tasks, n_workers, first=None, labels=None):

@@ -18,7 +18,10 @@ def nnmpc_models(config, path):
     Parameters
     ----------
     config : RunConfig
-        The NNMPC predicts with ``config.models.nnmpc``.
+        The run's configuration, with all its scenarios (their setpoints decide the
+        control region on which the control model's steady states are checked, so the
+        model is the run's whichever scenarios a command runs); the NNMPC predicts with
+        ``config.models.nnmpc``.
     path : str or None
         A model written by ``NARXModel.save``.
 

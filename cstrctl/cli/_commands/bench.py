@@ -36,10 +36,10 @@ def main(args):
     int
         0.
     """
-    config, plant = run_setup(args)
-    config = select_scenarios(config, list(dict.fromkeys(args.scenarios)), "--scenarios")
+    run_config, plant = run_setup(args)
+    config = select_scenarios(run_config, list(dict.fromkeys(args.scenarios)), "--scenarios")
     progress = sys.stderr.isatty()
-    models = nnmpc_models(config, args.model) if "nnmpc" in args.controllers else {}
+    models = nnmpc_models(run_config, args.model) if "nnmpc" in args.controllers else {}
     factories = {}
     for name in args.controllers:
         factories.update(controllers(config, plant, models, name, METHODS))

@@ -27,14 +27,14 @@ def main(args):
     int
         0.
     """
-    config, plant = run_setup(args)
-    config = select_scenarios(config, [args.scenario], "--scenario")
+    run_config, plant = run_setup(args)
+    config = select_scenarios(run_config, [args.scenario], "--scenario")
     scenarios = {} if args.seed is None else {"seed": args.seed}
     methods = {} if args.method is None else {"nnmpc": {"method": args.method},
                                               "nmpc": {"method": args.method}}
     config = config.replace(scenarios=scenarios, **methods)
     method = {"nnmpc": config.nnmpc.method, "nmpc": config.nmpc.method}.get(args.controller)
-    models = nnmpc_models(config, args.model) if args.controller == "nnmpc" else {}
+    models = nnmpc_models(run_config, args.model) if args.controller == "nnmpc" else {}
     (factory,) = controllers(config, plant, models, args.controller, [method]).values()
     result = run_closed_loop(plant, factory(), make_scenarios(config, plant)[args.scenario])
     print(result.summary())
