@@ -419,7 +419,7 @@ class RunConfig:
         return new
 
     def quick(self):
-        """The ``--quick`` variant: small enough to run in about 30 s on two cores.
+        """The ``--quick`` variant: small enough to run in under a minute on two cores.
 
         Changes (documented in the README): 3000 training samples, a 5000-sample test
         record, 20000 samples for the best recipe, 25 000 long-hold samples for the
