@@ -48,7 +48,6 @@ from cstrctl._constants import SCENARIOS as ALL_SCENARIOS
 from cstrctl.controllers import NNMPCConfig, ReachabilityWarning
 from cstrctl.narx import BLOCK_PARAMS, FILTER_PARAMS, FOCUS_PARAMS, NARXModel
 from cstrctl.simulation import run_closed_loop
-from cstrctl.validation import check_steady_states
 from cstrctl.workflow import RunConfig
 from cstrctl.workflow.stages import (
     control_records,
@@ -92,14 +91,13 @@ def run_row(config, recipe, plant, ideal, overrides=None, estimates=(DEFAULT_EST
     # sums), and as many fits as the run tries until one rests where the plant does
     with warnings.catch_warnings(), threadpool_limits(1):
         warnings.simplefilter("ignore")
-        model = fit_until_at_rest(
+        model, check, _ = fit_until_at_rest(
             NARXModel(**{**recipe_params(config, recipe), **(overrides or {})}), train,
             plant, grid, config.models.control_fits)
     row = {"fit_s": time.perf_counter() - start, "fit_cpu": time.process_time() - cpu,
            "random_state": model.random_state}
     s = model.score_record(np.ravel(test.u), np.ravel(test.y), k=7)
     row.update(free=s["free_run"], k7=s["k_step"], ratio=s["k_step"] / s["persistence_k_step"])
-    check = check_steady_states(model, plant, grid)
     row["steady"] = "pass" if check.verdict == "passed" else "FAIL " + " ".join(
         f"{a:.2f}-{b:.2f}" for a, b in check.wrong_sign) + (
         f" {check.missing.size} unstable" if check.missing.size else "")

@@ -9,7 +9,7 @@ import re
 import numpy as np
 
 __all__ = ["as_float_array", "check_finite_positive", "check_int", "check_rng",
-           "rename_keys"]
+           "int_seed", "rename_keys"]
 
 
 def check_finite_positive(name, value, *, allow_zero=False):
@@ -50,6 +50,14 @@ def check_rng(rng):
         return np.random.default_rng(rng)
     raise TypeError(f"`rng` must be an int seed, a numpy Generator or None; "
                     f"got {type(rng).__name__}.")
+
+
+def int_seed(value):
+    """An integer seed as int (numpy integers too), anything else (None, a RandomState
+    instance, a bool) as None."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        return int(value)
+    return None
 
 
 def as_float_array(name, value, *, shape, allow_column=False):

@@ -177,34 +177,94 @@ def test_fit_presets_are_the_runs_models(tmp_path, monkeypatch):
     assert received[-1]["input_tanks"] == ((275.0, 0.1),)
 
 
-@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
-def test_fit_with_fits_keeps_the_first_that_rests_where_the_plant_does(tmp_path, monkeypatch,
-                                                                       capsys):
-    from cstrctl.cli._commands import fit as fit_command
-    from cstrctl.data import IdentificationConfig, generate_identification_data
+@pytest.fixture
+def scripted_check(monkeypatch):
+    """The steady-state check of the fits replaced: ``verdicts`` in turn, the seeds of the
+    models it was given recorded in ``seeds``."""
     from cstrctl.workflow import stages
+
+    script = types.SimpleNamespace(verdicts=[], seeds=[])
+
+    def check(model, plant, grid):
+        script.seeds.append(model.random_state)
+        return types.SimpleNamespace(verdict=script.verdicts[len(script.seeds) - 1],
+                                     u=np.asarray(grid), problems=lambda: ["it is off"])
+
+    monkeypatch.setattr(stages, "check_steady_states", check)
+    return script
+
+
+def _small_record(tmp_path):
+    from cstrctl.data import IdentificationConfig, generate_identification_data
 
     data = tmp_path / "d.npz"
     generate_identification_data(IdentificationConfig(n_samples=300)).save(data)
-    verdicts = iter(["failed", "failed", "passed"])
-    checked = []
+    return data
 
-    def check(model, plant, grid):
-        checked.append(model.random_state)
-        return types.SimpleNamespace(verdict=next(verdicts), u=np.asarray(grid),
-                                     problems=lambda: [])
 
-    monkeypatch.setattr(stages, "check_steady_states", check)
-    # the command's report of the kept fit
-    monkeypatch.setattr(fit_command, "check_steady_states", lambda model, plant, grid:
-                        types.SimpleNamespace(verdict="passed", u=np.asarray(grid)))
-    out = tmp_path / "m.npz"
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+def test_fit_with_fits_keeps_the_first_that_rests_where_the_plant_does(tmp_path,
+                                                                       scripted_check,
+                                                                       capsys):
+    data, out = _small_record(tmp_path), tmp_path / "m.npz"
+    scripted_check.verdicts = ["failed", "failed", "passed"]
     assert main(["fit", "--data", str(data), "--out", str(out), "--preset", "paper",
                  "--hidden", "2", "--seed", "5", "--fits", "4"]) == 0
-    assert checked == [5, 6, 7] and NARXModel.load(out).random_state == 7
-    assert "kept the fit from random_state 7 of up to 4" in capsys.readouterr().out
+    assert scripted_check.seeds == [5, 6, 7] and NARXModel.load(out).random_state == 7
+    printed = capsys.readouterr().out
+    assert "fit 3 of at most 4 (random_state 7) rests where the plant does on w1 0.32-4.00" \
+        in printed and "(3 fits and their checks)" in printed
+    scripted_check.seeds.clear()
+    scripted_check.verdicts = ["failed", "failed"]
+    assert main(["fit", "--data", str(data), "--out", str(out), "--preset", "paper",
+                 "--hidden", "2", "--fits", "2"]) == 0
+    assert "none of 2 fits rests where the plant does on w1 0.32-4.00 l/s; kept the first " \
+        "(random_state 0): it is off" in capsys.readouterr().out
     assert main(["fit", "--data", str(data), "--out", str(out), "--fits", "0"]) == 2
     assert "`--fits` must be an integer >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("preset", "options", "n_checks"), [
+    ("control", [], 4),                   # the run's [models] control_fits
+    ("paper", [], 0), ("best", [], 0),    # one fit, unchecked
+    ("control", ["--fits", "1"], 0),
+])
+def test_fit_checks_as_the_run_does(tmp_path, scripted_check, monkeypatch, preset, options,
+                                    n_checks):
+    scripted_check.verdicts = ["failed"] * 4
+    # the fit itself is not what this test is about
+    monkeypatch.setattr(NARXModel, "fit", lambda self, train, y=None, *, dt=None: self)
+    monkeypatch.setattr(NARXModel, "save", lambda self, path: None)
+    with pytest.raises(AttributeError):  # the fake fit has no result to print
+        main(["fit", "--data", str(_small_record(tmp_path)), "--out", str(tmp_path / "m"),
+              "--preset", preset, *options])
+    assert len(scripted_check.seeds) == n_checks
+
+
+def test_fit_takes_the_runs_config_and_quick(tmp_path, monkeypatch):
+    from cstrctl.cli._commands import fit as fit_command
+    from cstrctl.workflow import RunConfig as Config
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def grid(config, plant):
+        seen.append((config, plant.params))
+        raise Stop
+
+    monkeypatch.setattr(fit_command.stages, "operating_inputs", grid)
+    toml = tmp_path / "run.toml"
+    toml.write_text("[plant]\nk1 = 1.1\n[models]\ncontrol_fits = 2\n")
+    data = _small_record(tmp_path)
+    for options, config in ((["--config", str(toml)], Config.from_dict(
+            {"plant": {"k1": 1.1}, "models": {"control_fits": 2}})),
+                            (["--quick"], Config().quick())):
+        with pytest.raises(Stop):
+            main(["fit", "--data", str(data), "--out", str(tmp_path / "m.npz"), "--preset",
+                  "control", *options])
+        assert seen[-1] == (config, config.plant)
 
 
 def test_method_default_is_the_librarys(capsys):

@@ -235,8 +235,14 @@ def test_model_key_follows_what_determines_the_model():
         assert model_key(base.replace(**same)) == key, same
     for other in ({"models": {"control": {"hidden_layer_size": 5}}},
                   {"control_data": {"n_samples": 40_000}}, {"data": {"seed": 1}},
-                  {"plant": {"k1": 1.1}}, {"models": {"nnmpc": "paper"}}):
+                  {"plant": {"k1": 1.1}}, {"models": {"nnmpc": "paper"}},
+                  # the control model's fits and the region its steady states are checked on
+                  {"models": {"control_fits": 1}},
+                  {"scenarios": {"names": ["near-peak"], "mismatch": []}}):
         assert model_key(base.replace(**other)) != key, other
+    # the paper network is fitted once, whatever control_fits
+    paper = base.replace(models={"nnmpc": "paper"})
+    assert model_key(paper.replace(models={"control_fits": 1})) == model_key(paper)
 
 
 def test_nnmpc_cases_share_a_model_per_identification_setting():

@@ -897,7 +897,11 @@ def test_warnings_name_the_models_whose_steady_states_fail():
         "model paper: its steady-state gain has the wrong sign on w1 in [0.50, 1.00] l/s "
         "(its steady states on held inputs against the plant's)",
         "model control: no stable steady state at 1 of 3 inputs (w1 1.00 to 1.00 l/s) "
-        "(its steady states on held inputs against the plant's)"]
+        "(its steady states on held inputs against the plant's; none of its 4 fits "
+        "passed, [models] control_fits)"]
+    result.config = RunConfig().replace(models={"control_fits": 1})  # fitted once
+    (line,) = [w for w in workflow.run_warnings(result) if w.startswith("model control")]
+    assert line.endswith("(its steady states on held inputs against the plant's)")
 
 
 @pytest.mark.parametrize("config", [RunConfig(), RunConfig().quick(),

@@ -101,7 +101,7 @@ def _add_run(subparsers):
                         "[sweep], [mpc], [nnmpc], [nmpc], [lmpc], [pi], [scenarios])")
     p.add_argument("--out", help="output folder (reports/)")
     p.add_argument("--quick", action="store_true",
-                   help="smaller data and shorter scenarios (about 30 s on two cores)")
+                   help="smaller data and shorter scenarios (under a minute on two cores)")
 
 
 def _add_notebooks(subparsers):
@@ -118,7 +118,12 @@ def _add_model_option(p):
     p.add_argument("--model", metavar="MODEL.npz",
                    help="NARX model of the NNMPC (NARXModel.save, e.g. DIR/models/"
                         "control.npz of a run); without it the run's control model is "
-                        "fitted as `cstrctl run` does (about 10 CPU s)")
+                        "fitted as `cstrctl run` does (up to [models] control_fits fits "
+                        "of about 10 CPU s each; the default run's first fit is kept)")
+    _add_config_options(p)
+
+
+def _add_config_options(p):
     p.add_argument("--config", metavar="FILE.toml",
                    help="the run's configuration file (as `cstrctl run --config`): plant, "
                         "records, models, controllers and scenario settings")
@@ -197,10 +202,11 @@ def _add_fit(subparsers):
                    help="stop on the last 25%% of the record as a validation block")
     p.add_argument("--seed", type=int, help="random_state of the network (the preset's: 0)")
     p.add_argument("--fits", type=int, metavar="N",
-                   help="fits at most, from --seed, --seed + 1, ..., until the model's steady "
-                        "states agree with MATLAB's plant's on the control region (the run's "
-                        "[models] control_fits with --preset control, else one fit; 1 for a "
-                        "record of another plant)")
+                   help="fits at most, from --seed on, until the model's steady states agree "
+                        "with the run's plant's on its control region (the run's [models] "
+                        "control_fits with --preset control, else one fit; 1 for a record "
+                        "of another plant than the configuration's)")
+    _add_config_options(p)
     p.add_argument("--k", type=int, help="k of the k-step error in the summary (7)")
     p.add_argument("--test", nargs="*", default=[], metavar="FILE.npz",
                    help="records to score the model on, besides the training record")

@@ -182,14 +182,16 @@ TANK_PARAMS = {"n_output_lags": 1, "n_input_lags": 1, "input_delay": 0,
 
 #: The NNMPC's prediction model: :data:`TANK_PARAMS`. Measured
 #: (``benchmarks/bench_control_model.py --recipes control``; data seeds 0-4, the seed-1
-#: test record, an AMD EPYC machine): default setting, free runs 0.015-0.028 NRMSE
-#: (seed 1: 0.104), 7-step errors below persistence's / 14, the NNMPC (its default
-#: estimate) +0.1 % to +2.8 % of the ideal NMPC's IAE on ``steps`` (+2.8 % at seed 4)
-#: and -17 % to +1.5 % on ``matlab-demo`` (below the ideal where the ideal chases the
+#: test record, an AMD EPYC machine; each model fitted as the run fits it, up to 4 times
+#: until its steady states agree with the plant's, ``[models] control_fits``): default
+#: setting, free runs 0.015-0.076 NRMSE, 7-step errors below persistence's / 16, the
+#: NNMPC (its default estimate) +0.12 % to +0.82 % of the ideal NMPC's IAE on ``steps``
+#: and -19 % to -17 % on ``matlab-demo`` (below the ideal where the ideal chases the
 #: first setpoint, 22.83, above the plant's peak); ``--quick`` (25 000 long-hold
-#: samples), free runs 0.04-0.14, ``steps`` +0.04 % to +0.42 %, ``matlab-demo`` -43 % to
-#: -18 %. The block-mean recipe it replaced
-#: (:data:`BLOCK_PARAMS`) free-ran at 0.07-4.1 and was +3 % to +214 % on ``steps``.
+#: samples), free runs 0.025-0.080, ``steps`` +0.04 % to +0.17 %, ``matlab-demo`` -39 %
+#: to +0.26 %. Fitted once (``--fits 1``), seed 4 was +2.8 % on ``steps``. The
+#: block-mean recipe it replaced (:data:`BLOCK_PARAMS`) free-ran at 0.07-4.1 and was
+#: +3 % to +214 % on ``steps``.
 CONTROL_PARAMS = TANK_PARAMS
 
 #: Training records of :func:`fit_control_model` (each passed to ``IdentificationConfig``,
@@ -205,7 +207,10 @@ def fit_control_model(train=None, *, random_state=0, **overrides):
 
     A model at the data's (the controller's) sample time whose tank filter of the input
     carries the slow level ``h``, trained on the one-step errors of records that reach
-    the control region (about 10 CPU s).
+    the control region (about 10 CPU s). One fit: a run fits it up to ``[models]
+    control_fits`` times until its steady states agree with the plant's
+    (:func:`cstrctl.workflow.stages.fit_until_at_rest`); with the defaults the first fit
+    passes, so the two give the same model.
 
     Parameters
     ----------

@@ -16,6 +16,7 @@ import types
 
 import numpy as np
 
+from cstrctl._validate import int_seed
 from cstrctl.narx._embedding import block_lengths
 from cstrctl.reports._pages import PAGE_SIZE, table_figure, text_figure
 
@@ -299,18 +300,20 @@ def _steady_state_text(check):
 
 def _fits_text(model, config, check):
     """Which of the control model's fits the run kept (``[models] control_fits``)."""
-    n_fits, first = config.models.control_fits, config.models.control.params.get("random_state")
-    if n_fits == 1 or not isinstance(first, int):
+    n_fits = config.models.control_fits
+    first = int_seed(config.models.control.params.get("random_state"))
+    kept = int_seed(model.random_state)
+    if n_fits == 1 or first is None or kept is None:
         return ""
-    if model.random_state != first:
-        return (f" The run fitted the model from the initial weights of random_state "
-                f"{first} to {model.random_state} and kept the first fit that rests where "
-                f"the plant does (at most {n_fits} fits, [models] control_fits): the "
-                "earlier ones predicted the records but not the static map.")
-    if check.verdict == "passed":
+    made = (kept - first) // model.n_init + 1  # the fits' seeds step by n_init
+    if check.verdict != "passed":
+        return (f" None of its {n_fits} fits (from random_state {first} on) rests where the "
+                "plant does on every held input; the run keeps the first.")
+    if made == 1:
         return f" Its first fit (random_state {first}) passed, of at most {n_fits}."
-    return (f" None of its {n_fits} fits (random_state {first} to {first + n_fits - 1}) "
-            "rests where the plant does on every held input; the run keeps the first.")
+    return (f" The run kept its fit {made} of at most {n_fits} (random_state {kept}; "
+            "[models] control_fits), the first that rests where the plant does; the "
+            "earlier fits do not.")
 
 
 def _paragraph(text, width=112):

@@ -23,9 +23,11 @@ from dataclasses import dataclass
 from cstrctl import __version__
 from cstrctl._constants import CONTROLLERS, MISMATCH_PARAMETERS
 from cstrctl._validate import rename_keys
+from cstrctl.plant import CSTR
 from cstrctl.scenarios import scenario
 from cstrctl.sweep.spec import CONFIG_SECTIONS, MAX_CASES, _config_key_type
 from cstrctl.workflow import ConfigError
+from cstrctl.workflow.stages import operating_inputs
 
 __all__ = ["INPUT_COLUMNS", "Design", "apply_changes", "design", "mismatch_label",
            "model_key"]
@@ -58,12 +60,19 @@ def mismatch_label(factors):
     return ", ".join(parts) or "nominal"
 
 
+#: Version of the cache key's contents (2: the control model's fits and check inputs), so
+#: that models cached under an older key are fitted again.
+_KEY_VERSION = 2
+
+
 def model_key(config):
     """The cache key of the NNMPC's model of `config`: a hash of what determines it.
 
     The model's name and parameters, the nominal plant, the records it is trained on
-    (``data`` and ``control_data`` or ``best_data``), the validation split and the
-    version of cstrctl.
+    (``data`` and ``control_data`` or ``best_data``), the validation split, the version of
+    cstrctl and, for the control model, ``models.control_fits`` and the inputs its steady
+    states are checked on (:func:`cstrctl.workflow.stages.fit_until_at_rest`: they follow
+    the base's scenarios).
 
     Parameters
     ----------
@@ -80,7 +89,11 @@ def model_key(config):
     parts = {"model": name, "params": d["models"][name], "plant": d["plant"],
              "records": {r: d[r] for r in ("data", *records)},
              "validation_fraction": d["validation"]["validation_fraction"],
-             "cstrctl": __version__}
+             "cstrctl": __version__, "key": _KEY_VERSION}
+    if name == "control":
+        grid = operating_inputs(config, CSTR(config.plant))
+        parts["fits"] = d["models"]["control_fits"]
+        parts["checked_on"] = None if grid is None else [float(f"{u:.12g}") for u in grid]
     text = json.dumps(parts, sort_keys=True, allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

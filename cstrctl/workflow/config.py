@@ -21,6 +21,7 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from cstrctl._constants import MODEL_PRESETS
 from cstrctl._validate import rename_keys
 from cstrctl.controllers import LinearMPCConfig, MPCConfig, NMPCConfig, NNMPCConfig
 from cstrctl.data import IdentificationConfig
@@ -119,7 +120,7 @@ SECTIONS = {
                     fixed={"params": "plant"}),
     **{name: _record_section(own) for name, own in _RECORDS.items()},
     "validation": Section(make=ValidationSettings, keys=dataclass_keys(ValidationSettings)),
-    "models": Section(make=Models, keys={"nnmpc": str, "control_fits": int},
+    "models": Section(make=Models, keys=dataclass_keys(Models, exclude=MODEL_PRESETS),
                       children={name: _narx_section(getattr(_MODELS, name).params)
                                 for name in ("paper", "best", "control")}),
     "sweep": Section(make=SweepSettings, keys=dataclass_keys(SweepSettings, exclude=("model",)),

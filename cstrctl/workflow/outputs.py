@@ -20,6 +20,7 @@ import time
 from importlib.metadata import PackageNotFoundError, version
 
 from cstrctl import reports
+from cstrctl._validate import int_seed
 from cstrctl.plant import OUTFLOW_COEFF
 from cstrctl.workflow.config import RunConfig
 from cstrctl.workflow.result import RunResult
@@ -165,10 +166,13 @@ def run_warnings(result):
             out.append(f"model {name}: correlation tests have insufficient data on the test "
                        f"record ({', '.join(tests.insufficient)}; "
                        f"N = {tests.n_samples})")
+    n_fits = result.config.models.control_fits
     for name, check in result.steady_states.items():
+        tried = (f"; none of its {n_fits} fits passed, [models] control_fits"
+                 if name == "control" and n_fits > 1 else "")
         for problem in check.problems():
             out.append(f"model {name}: {problem} (its steady states on held inputs "
-                       "against the plant's)")
+                       f"against the plant's{tried})")
     for scenario, runs in result.closed_loop.items():
         metrics = {controller: res.metrics() for controller, res in runs.items()}
         for controller, m in metrics.items():
@@ -260,9 +264,9 @@ def summary_dict(result):
     for name, val in result.identification.items():
         model = result.models[name]
         entry = {"structure": _structure(model),
-                 # the seed of the weights kept (the control model: the fit kept)
-                 "random_state": model.random_state
-                 if isinstance(model.random_state, int) else None}
+                 # the seed of its initial weights (the control model: of the fit kept;
+                 # with n_init > 1 of its first initialisation); None if not an int
+                 "random_state": int_seed(model.random_state)}
         for part, record in (("train", "training"), ("validation", "validation"),
                              ("test", "test")):
             for kind in ("one_step", "k_step", "free_run"):

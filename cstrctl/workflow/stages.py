@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import numbers
 import os
 import time
 import typing
@@ -25,6 +24,7 @@ from tqdm.auto import tqdm
 
 from cstrctl._constants import CONTROLLERS
 from cstrctl._parallel import run_tasks
+from cstrctl._validate import check_int, int_seed
 from cstrctl.controllers import (
     NNMPC,
     IdealNMPC,
@@ -38,12 +38,12 @@ from cstrctl.narx import SweepResult, hidden_size_sweep
 from cstrctl.plant import CSTR, SteadyStateMap
 from cstrctl.simulation import run_closed_loop, scenario
 from cstrctl.validation import check_steady_states, control_region_inputs, validate_model
-from cstrctl.workflow.settings import NOISY_TEST_STREAM
+from cstrctl.workflow.settings import MAX_CONTROL_FITS, NOISY_TEST_STREAM
 
-__all__ = ["N_WORKERS", "STAGES", "control_records", "fit_model", "fit_until_at_rest",
-           "make_controllers", "make_record", "make_scenarios", "model_records",
-           "noisy_test_record", "run_sweep",
-           "stage_closed_loop", "stage_data", "stage_identification", "stage_validation"]
+__all__ = ["N_WORKERS", "STAGES", "FitSelection", "control_records", "fit_model",
+           "fit_until_at_rest", "make_controllers", "make_record", "make_scenarios",
+           "model_records", "noisy_test_record", "run_sweep", "stage_closed_loop",
+           "stage_data", "stage_identification", "stage_validation"]
 
 #: The stages of a run, in order (the report is written after them).
 STAGES = ("stage_data", "stage_identification", "stage_validation", "stage_closed_loop")
@@ -182,6 +182,8 @@ def fit_model(config, name, train):
     Parameters
     ----------
     config : RunConfig
+        The run's configuration, with all its scenarios: for the control model their
+        setpoints decide the control region (:func:`operating_inputs`).
     name : {'paper', 'best', 'control'}
         The model's section.
     train : IODataset
@@ -192,27 +194,49 @@ def fit_model(config, name, train):
     NARXModel
         The control model: the first of up to ``config.models.control_fits`` fits whose
         steady states agree with the plant's on the control region
-        (:func:`fit_until_at_rest` on :func:`operating_inputs`), else the first fit.
+        (:func:`fit_until_at_rest`), else the first fit. The other models, and the
+        control model with ``control_fits = 1`` or without a control region: one fit.
     """
     spec = getattr(config.models, name)
     if name != "control" or config.models.control_fits == 1:
         return _fit(spec.model(), train)
     plant = CSTR(config.plant)
     grid = operating_inputs(config, plant)
-    if grid is None:  # no scenarios: no control region to check
+    if grid is None:  # no setpoint the plant can rest at: no control region to check
         return _fit(spec.model(), train)
-    return fit_until_at_rest(spec.model(), train, plant, grid, config.models.control_fits)
+    return fit_until_at_rest(spec.model(), train, plant, grid,
+                             config.models.control_fits).model
 
 
-def fit_until_at_rest(model, train, plant, u_grid, n_fits):
-    """`model` fitted from the initial weights of ``random_state``, ``random_state + 1``,
-    ... until one fit's steady states agree with the plant's.
+class FitSelection(typing.NamedTuple):
+    """The fit :func:`fit_until_at_rest` kept.
 
     Parameters
     ----------
     model : NARXModel
-        Unfitted; an int ``random_state`` seeds the first fit (None: every fit draws
-        afresh).
+        The fit kept.
+    check : SteadyStateCheck
+        Its steady-state check.
+    n_fits : int
+        Fits made, the kept one included.
+    """
+
+    model: object
+    check: object
+    n_fits: int
+
+
+def fit_until_at_rest(model, train, plant, u_grid, n_fits, *, quiet=True):
+    """`model` fitted from other initial weights until one fit's steady states agree with
+    the plant's.
+
+    Parameters
+    ----------
+    model : NARXModel
+        Unfitted; left unchanged. An int ``random_state`` ``r`` seeds the fits ``r``,
+        ``r + n_init``, ``r + 2 n_init``, ... (each fit's ``n_init`` initialisations its
+        own); None draws afresh for each fit; a RandomState instance is fitted once (a
+        copy of it would draw the same weights again).
     train : IODataset
         Training record.
     plant : CSTR
@@ -220,28 +244,39 @@ def fit_until_at_rest(model, train, plant, u_grid, n_fits):
     u_grid : array_like
         Inputs held (:func:`cstrctl.validation.check_steady_states`).
     n_fits : int
-        Fits at most (>= 1).
+        Fits at most, 1 to :data:`~cstrctl.workflow.settings.MAX_CONTROL_FITS`.
+    quiet : bool, default=True
+        Silence the fits' ConvergenceWarnings (False: they reach the caller).
 
     Returns
     -------
-    NARXModel
+    FitSelection
         The first fit whose check passes, else the first fit (its check's failure is
-        the run's to report). Its ``random_state`` says which initialisation it is.
+        the caller's to report), with its check and the number of fits made. The fit's
+        ``random_state`` says which one it is.
     """
-    seed = model.random_state
+    check_int("n_fits", n_fits, minimum=1, maximum=MAX_CONTROL_FITS)
     first = None
-    for i in range(n_fits):
-        trial = sklearn.base.clone(model)
-        if isinstance(seed, numbers.Integral):
-            trial.set_params(random_state=int(seed) + i)
-        fitted = _fit(trial, train)
-        passed = check_steady_states(fitted, plant, u_grid).verdict == "passed"
+    for i, seed in enumerate(_fit_seeds(model, n_fits)):
+        trial = sklearn.base.clone(model).set_params(random_state=seed)
+        fitted = _fit(trial, train) if quiet else trial.fit(train)
+        check = check_steady_states(fitted, plant, u_grid)
         _log.debug("control model fit %d of %d (random_state %s): steady states %s",
-                   i + 1, n_fits, fitted.random_state, "pass" if passed else "fail")
-        if passed:
-            return fitted
-        first = fitted if first is None else first
-    return first
+                   i + 1, n_fits, seed, check.verdict)
+        if check.verdict == "passed":
+            return FitSelection(fitted, check, i + 1)
+        first = (fitted, check) if first is None else first
+    return FitSelection(*first, i + 1)
+
+
+def _fit_seeds(model, n_fits):
+    """``random_state`` of each fit of :func:`fit_until_at_rest`."""
+    seed = model.random_state
+    if seed is None:
+        return [None] * n_fits
+    if int_seed(seed) is None:  # a RandomState instance: its copies draw alike
+        return [seed]
+    return [int_seed(seed) + i * model.n_init for i in range(n_fits)]
 
 
 def run_sweep(config, train, validation):

@@ -6,11 +6,10 @@ import time
 import warnings
 
 from cstrctl._validate import check_int
+from cstrctl.cli._commands._setup import run_setup
 from cstrctl.data import IODataset, decimate_io
 from cstrctl.narx import NARXModel
-from cstrctl.plant import CSTR
-from cstrctl.validation import check_steady_states
-from cstrctl.workflow import RunConfig, stages
+from cstrctl.workflow import stages
 from cstrctl.workflow.settings import MAX_CONTROL_FITS
 
 __all__ = ["main"]
@@ -25,10 +24,11 @@ _OPTIONS = (("hidden", "hidden_layer_size"), ("na", "n_output_lags"), ("nb", "n_
 def main(args):
     """Fit, save, and print the errors on the training and test records.
 
-    The preset is the run's model of that name (``RunConfig().models``), so ``--preset
-    control`` fits the NNMPC's model as ``cstrctl run`` does: up to ``[models]
-    control_fits`` times, until its steady states agree with MATLAB's plant's on the
-    control region (``--fits 1`` fits once, for a record of another plant).
+    The preset is the run's model of that name (the ``[models.*]`` sections of
+    ``--config``, ``--quick``), so ``--preset control`` fits the NNMPC's model as
+    ``cstrctl run`` does: up to ``[models] control_fits`` times, until its steady states
+    agree with the run's plant's on its control region (``--fits 1`` fits once: for a
+    record of another plant than the configuration's).
 
     Parameters
     ----------
@@ -40,7 +40,7 @@ def main(args):
     int
         0.
     """
-    config = RunConfig()
+    config, plant = run_setup(args)
     params = dict(getattr(config.models, args.preset).params)
     for option, key in _OPTIONS:
         if getattr(args, option) is not None:
@@ -49,34 +49,36 @@ def main(args):
         params["early_stopping"] = True
     train = IODataset.load(args.data)
     model = NARXModel(**params)
-    n_fits = check_int("--fits", args.fits, minimum=1, maximum=MAX_CONTROL_FITS) \
-        if args.fits is not None else \
-        config.models.control_fits if args.preset == "control" else 1
+    n_fits = (check_int("--fits", args.fits, minimum=1, maximum=MAX_CONTROL_FITS)
+              if args.fits is not None else
+              config.models.control_fits if args.preset == "control" else 1)
+    grid = stages.operating_inputs(config, plant) if n_fits > 1 else None
+    selection = None
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        if n_fits == 1:
+        if grid is None:
             model.fit(train)
         else:
-            model, check = _fit_until_at_rest(config, model, train, n_fits)
+            selection = stages.fit_until_at_rest(model, train, plant, grid, n_fits,
+                                                 quiet=False)
+            model = selection.model
     fit_time = time.perf_counter() - t0
     model.save(args.out)
-    if n_fits > 1:
-        print(f"kept the fit from random_state {model.random_state} of up to {n_fits}: its "
-              f"steady states on w1 {check.u[0]:.2f}-{check.u[-1]:.2f} l/s "
-              + ("agree with the plant's" if check.verdict == "passed"
-                 else "do not: " + "; ".join(check.problems())))
+    if selection is not None:
+        print(_selection_line(selection, n_fits))
     res = model.optimize_result_
     na, nb = model.n_output_lags, model.n_input_lags
     print(f"NARX {na}+{nb} inputs, {model.hidden_layer_size} hidden ({model.activation}), "
           f"loss={model.loss}" + (f" (horizon {model.horizon})" if model.loss != "one_step"
                                   else "")
           + f", dt = {model.dt_:g} s ({model.sample_time_multiple} x {model.data_dt_:g} s)")
-    print(f"trained on {model.n_train_samples_} samples at dt_ in {fit_time:.2f} s; "
+    fits = "" if selection is None else f" ({selection.n_fits} fits and their checks)"
+    print(f"trained on {model.n_train_samples_} samples at dt_ in {fit_time:.2f} s{fits}; "
           + (f"LM: {res.n_iter} iterations, status {res.status}: {res.message}"
              if res is not None else "no LM refinement"))
-    for w in caught:
-        print(f"warning: {w.message}")
+    for message in dict.fromkeys(str(w.message) for w in caught):  # once each, every fit
+        print(f"warning: {message}")
     records = [("train", train)] + [(path, IODataset.load(path)) for path in args.test]
     k = config.validation.k if args.k is None else args.k
     print(f"{'record':>24} {'one-step':>10} {f'{k}-step':>10} {'free run':>10} "
@@ -91,11 +93,14 @@ def main(args):
     return 0
 
 
-def _fit_until_at_rest(config, model, train, n_fits):
-    """`model` fitted as the run fits its control model (up to `n_fits` times, until its
-    steady states agree with the plant's: :func:`cstrctl.workflow.stages.fit_until_at_rest`)
-    and the kept fit's check."""
-    plant = CSTR(config.plant)
-    grid = stages.operating_inputs(config, plant)
-    model = stages.fit_until_at_rest(model, train, plant, grid, n_fits)
-    return model, check_steady_states(model, plant, grid)
+def _selection_line(selection, n_fits):
+    """Which fit :func:`~cstrctl.workflow.stages.fit_until_at_rest` kept, and why."""
+    check = selection.check
+    where = f"on w1 {check.u[0]:.2f}-{check.u[-1]:.2f} l/s"
+    if check.verdict == "passed":
+        return (f"fit {selection.n_fits} of at most {n_fits} (random_state "
+                f"{selection.model.random_state}) rests where the plant does {where} "
+                "(steady-state check passed)")
+    return (f"none of {selection.n_fits} fits rests where the plant does {where}; kept the "
+            f"first (random_state {selection.model.random_state}): "
+            + "; ".join(check.problems()))
