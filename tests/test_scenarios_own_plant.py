@@ -5,8 +5,9 @@ model and data settings) and three other parameter sets with the same settings: 
 control model is fitted as ``cstrctl run`` fits it, and the NNMPC and the ideal NMPC run
 the named scenarios the example runs (``steps``, ``near-peak``), placed inside each
 plant's reachable range. Target (issue 12, item 5): the NNMPC within 2 % of the ideal's
-IAE with no failed step. It is met on `steps` for two of the plants; the other cases are
-xfails whose reasons carry the measured numbers, so a fix shows up as XPASS.
+IAE with no failed step. It is met on every case but one (and one at the tolerance's
+edge); those are non-strict xfails whose reasons carry the measured numbers, so a fix
+shows up as XPASS.
 """
 
 import pathlib
@@ -35,15 +36,15 @@ PLANTS = {"readme": README_TABLE["plant"],
 TOLERANCE = 0.02
 
 
-#: The misses, measured with the tank control model and the 'input-kalman' estimate, its
-#: model started at rest (NNMPC IAE / ideal NMPC IAE, failed NNMPC steps, overshoot % vs
-#: the ideal's), 2026-12-22: p2 near-peak 0.450 / 0.436 (+3.3 %, 0), p3 steps 117.9 /
-#: 60.0 (+96 %, 0, 52 vs 0.4: at 22.40, 0.17 below the peak, it drives w1 to its bound
-#: and Cb overshoots to 24.0; +16.5 % and 34 % with the model started at the first
-#: measurement, the loop is that sensitive), p4 steps 47.74 / 46.81 (+1.997 %, at the
-#: tolerance's edge). Met: readme steps +0.2 %, readme near-peak -0.3 %, p2 steps +0.5 %,
-#: p3 near-peak +0.1 %, p4 near-peak -0.1 %. A fix shows up as XPASS.
-MISSES = {("p2", "near-peak"): "+3.3 %", ("p3", "steps"): "+96 %, overshoot 52 %",
+#: The misses, measured with the tank control model (every plant's first fit passes the
+#: steady-state check) and the 'input-kalman' estimate, its model started at rest (NNMPC
+#: IAE / ideal NMPC IAE, failed NNMPC steps), 2026-12-22: p2 near-peak 0.450 / 0.436
+#: (+3.3 %, 0). Met: readme steps +0.2 %, readme near-peak -0.3 %, p2 steps +0.5 %, p3
+#: steps +1.2 % (60.73 / 59.99, overshoot 8.9 %: +96 % and 52 % until a plan pinned at
+#: the upper bound was solved again from the lower one), p3 near-peak +0.1 %, p4 steps
+#: +1.997 % (47.74 / 46.81, at the tolerance's edge: an xfail too), p4 near-peak -0.1 %.
+MISSES = {("p2", "near-peak"): "+3.3 %",
+          # passes by 0.003 %: kept non-strict, another machine's round-off may tip it
           ("p4", "steps"): "+1.997 %, at the edge"}
 
 

@@ -29,6 +29,11 @@ __all__ = ["MPCSolution", "PredictiveController", "RecedingHorizonMixin"]
 _OWN_LOOP_METHODS = ("gauss-newton",)
 
 
+#: A first move within this fraction of the box's width from a bound counts as pinned
+#: there (:meth:`PredictiveController._leave_bound`).
+PINNED_BAND = 0.01
+
+
 @dataclass(kw_only=True)
 class MPCSolution:
     """The optimal plan of one receding-horizon problem.
@@ -256,21 +261,17 @@ class PredictiveController(RecedingHorizonMixin, Controller):
         return np.minimum(np.maximum(v0, lb), ub)  # np.clip without its wrapper
 
     def _solve(self, r, u_prev):
-        """Minimise the cost from the warm start; returns an :class:`MPCSolution`."""
+        """Minimise the cost from the warm start (and, for a plan pinned at a bound, from
+        the other bound: :meth:`_leave_bound`); returns an :class:`MPCSolution`."""
         self._cache_key = None
         self._context = self._prepare()
         try:
             cost = self._cost
             r_track = cost.reference(r)
             lb, ub = self._box(u_prev)
-            v0 = self._warm_start(u_prev, lb, ub)
-            solver = getattr(self, "_solve_" + self.method.replace("-", "_").lower())
-            if self.method in _OWN_LOOP_METHODS:
-                v, success, status, message, nit = solver(v0, r_track, u_prev, lb, ub)
-            else:
-                with single_threaded_blas():
-                    v, success, status, message, nit = solver(v0, r_track, u_prev, lb, ub)
-            v = np.minimum(np.maximum(v, lb), ub)
+            found = self._minimise(self._warm_start(u_prev, lb, ub), r_track, u_prev, lb, ub)
+            v, success, status, message, nit = self._leave_bound(found, r_track, u_prev,
+                                                                 lb, ub)
             yhat, _ = self._predict_cached(v)
         finally:
             # the context holds this solve's past: no later prediction may read it
@@ -280,6 +281,52 @@ class PredictiveController(RecedingHorizonMixin, Controller):
             success, status, message = False, -2, "non-finite cost"
         return MPCSolution(u=v, y=yhat, cost=J, success=bool(success), status=int(status),
                            message=message, iterations=int(nit))
+
+    def _minimise(self, v0, r_track, u_prev, lb, ub):
+        """The method's solve from `v0`: ``(v, success, status, message, iterations)``,
+        `v` inside the box."""
+        solver = getattr(self, "_solve_" + self.method.replace("-", "_").lower())
+        if self.method in _OWN_LOOP_METHODS:
+            v, success, status, message, nit = solver(v0, r_track, u_prev, lb, ub)
+        else:
+            with single_threaded_blas():
+                v, success, status, message, nit = solver(v0, r_track, u_prev, lb, ub)
+        return np.minimum(np.maximum(v, lb), ub), success, status, message, nit
+
+    def _leave_bound(self, found, r_track, u_prev, lb, ub):
+        """`found`, or a better plan from another start when its first move is pinned at
+        a bound.
+
+        A plan whose first move is on a bound can be a local minimum that a local solver
+        does not leave: where the predicted output hardly responds to the input near that bound
+        (a learned model's saturated units, or the plant's own dilution limit), the move
+        penalty outweighs the small gain of stepping back, even with the output running
+        past the setpoint. When the constant plan at the other bound costs less than
+        `found`, it is solved from, and the plan of lower cost is kept. A first move off
+        the bounds is kept as it is, without a prediction (the later moves are not
+        judged: a later move on a bound is often the plan's way to the setpoint, and
+        re-solving there moved a mismatched plant onto another equilibrium).
+        """
+        # the first move, the one applied: Python floats, cheaper than numpy calls
+        x, a, b = float(found[0][0]), float(lb[0]), float(ub[0])
+        at_upper = x >= b - PINNED_BAND * (b - a)
+        at_lower = x <= a + PINNED_BAND * (b - a)
+        if not (at_upper or at_lower):
+            return found
+        best, best_cost = found, self._plan_cost(found[0], r_track, u_prev)
+        for start in ([lb] if at_upper else []) + ([ub] if at_lower else []):
+            if not self._plan_cost(start, r_track, u_prev) < best_cost:
+                continue
+            other = self._minimise(start, r_track, u_prev, lb, ub)
+            other_cost = self._plan_cost(other[0], r_track, u_prev)
+            if other[1] and other_cost < best_cost:
+                best, best_cost = other, other_cost
+        return best
+
+    def _plan_cost(self, v, r_track, u_prev):
+        """The cost of the plan `v` (its prediction cached)."""
+        yhat, _ = self._predict_cached(v)
+        return self._cost.cost(v, yhat, r_track, u_prev)
 
     def _fun_grad(self, r_track, u_prev):
         cost = self._cost
