@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cstrctl._constants import METHODS
-from cstrctl.controllers import MPCConfig
+from cstrctl.controllers import MPCConfig, _receding
 from cstrctl.controllers._receding import PredictiveController
 
 #: The local solvers (the 'matlab' method takes a fixed two iterations per sample).
@@ -96,3 +96,20 @@ def test_a_bound_that_is_the_optimum_is_kept():
     ctl = SaturatingMap("gauss-newton")
     solution = ctl._solve(1.2, 4.0)
     assert np.all(solution.u == 4.0)
+
+
+@pytest.mark.parametrize(("other_cost", "kept"), [(0.70, "other"), (0.80, "found"),
+                                                  (1.10, "found")])
+def test_the_other_plan_must_be_clearly_cheaper(monkeypatch, other_cost, kept):
+    # a model off the plant predicts small gains wrongly: a jump across the input range
+    # is taken only for a cost below ESCAPE_RATIO of the pinned plan's
+    assert _receding.ESCAPE_RATIO == 0.75
+    ctl = SaturatingMap("gauss-newton")
+    lb, ub = np.zeros(2), np.full(2, 4.0)
+    found = (np.array([4.0, 4.0]), True, 0, "converged", 1)
+    other = (np.array([0.5, 0.5]), True, 0, "converged", 3)
+    costs = {4.0: 1.0, 0.0: 0.5, 0.5: other_cost}   # by the plan's first move
+    monkeypatch.setattr(SaturatingMap, "_plan_cost", lambda self, v, r, u: costs[float(v[0])])
+    monkeypatch.setattr(SaturatingMap, "_minimise", lambda self, v0, r, u, lb, ub: other)
+    out = ctl._leave_bound(found, np.zeros(7), 4.0, lb, ub)
+    assert out is {"other": other, "found": found}[kept]

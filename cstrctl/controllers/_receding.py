@@ -34,6 +34,11 @@ _OWN_LOOP_METHODS = ("gauss-newton",)
 PINNED_BAND = 0.01
 
 
+#: The other start's plan replaces a pinned one only below this fraction of its cost
+#: (:meth:`PredictiveController._leave_bound`).
+ESCAPE_RATIO = 0.75
+
+
 @dataclass(kw_only=True)
 class MPCSolution:
     """The optimal plan of one receding-horizon problem.
@@ -302,7 +307,11 @@ class PredictiveController(RecedingHorizonMixin, Controller):
         (a learned model's saturated units, or the plant's own dilution limit), the move
         penalty outweighs the small gain of stepping back, even with the output running
         past the setpoint. When the constant plan at the other bound costs less than
-        `found`, it is solved from, and the plan of lower cost is kept. A first move off
+        `found`, it is solved from, and its plan replaces `found` if it costs less than
+        :data:`ESCAPE_RATIO` of `found`'s: a model off the plant predicts small gains
+        wrongly, and a jump across the input range on one (mismatch ``Cb1 x1.1``, its
+        output started far above the setpoint: 0.82 of the cost predicted at the other
+        bound) cost that loop 7 % of its IAE. A first move off
         the bounds is kept as it is, without a prediction (the later moves are not
         judged: a later move on a bound is often the plan's way to the setpoint, and
         re-solving there moved a mismatched plant onto another equilibrium).
@@ -319,7 +328,7 @@ class PredictiveController(RecedingHorizonMixin, Controller):
                 continue
             other = self._minimise(start, r_track, u_prev, lb, ub)
             other_cost = self._plan_cost(other[0], r_track, u_prev)
-            if other[1] and other_cost < best_cost:
+            if other[1] and other_cost < ESCAPE_RATIO * best_cost:
                 best, best_cost = other, other_cost
         return best
 
