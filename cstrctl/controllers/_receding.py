@@ -303,18 +303,18 @@ class PredictiveController(RecedingHorizonMixin, Controller):
         a bound.
 
         A plan whose first move is on a bound can be a local minimum that a local solver
-        does not leave: where the predicted output hardly responds to the input near that bound
-        (a learned model's saturated units, or the plant's own dilution limit), the move
-        penalty outweighs the small gain of stepping back, even with the output running
-        past the setpoint. When the constant plan at the other bound costs less than
-        `found`, it is solved from, and its plan replaces `found` if it costs less than
-        :data:`ESCAPE_RATIO` of `found`'s: a model off the plant predicts small gains
-        wrongly, and a jump across the input range on one (mismatch ``Cb1 x1.1``, its
-        output started far above the setpoint: 0.82 of the cost predicted at the other
-        bound) cost that loop 7 % of its IAE. A first move off
-        the bounds is kept as it is, without a prediction (the later moves are not
-        judged: a later move on a bound is often the plan's way to the setpoint, and
-        re-solving there moved a mismatched plant onto another equilibrium).
+        does not leave: where the predicted output hardly responds to the input near
+        that bound (a learned model's saturated units, or the plant's own dilution
+        limit), the move penalty outweighs the small gain of stepping back, even with
+        the output running past the setpoint. When the constant plan at the other bound
+        costs less than `found`, it is solved from, and its plan replaces `found` if it
+        costs less than :data:`ESCAPE_RATIO` of `found`'s: a model off the plant predicts
+        small gains wrongly, and a jump across the input range on one (mismatch ``Cb1
+        x1.1``, its output started far above the setpoint: 0.82 of the cost predicted at
+        the other bound) cost that loop 7 % of its IAE. A first move off the bounds is
+        kept as it is, without a prediction (the later moves are not judged: a later
+        move on a bound is often the plan's way to the setpoint, and re-solving there
+        moved a mismatched plant onto another equilibrium).
         """
         # the first move, the one applied: Python floats, cheaper than numpy calls
         x, a, b = float(found[0][0]), float(lb[0]), float(ub[0])
